@@ -2,14 +2,14 @@
 
 Run with ``pytest benchmarks/bench_interval.py --benchmark-only``; the
 side-by-side table with codac and NumPy is ``ivpose bench`` (or
-``python -m ivpose.interval.bench``).
+``python -m ivpose.bench.interval``).
 """
 
 from __future__ import annotations
 
 import pytest
 
-from ivpose.interval.bench import ARGS, IVPOSE, NUMPY, OPS, make_inputs
+from ivpose.bench.interval import ARGS, IVPOSE, NUMPY, OPS, make_inputs
 
 N = 10_000
 

@@ -1,4 +1,4 @@
-"""Tiny exact synthetic flights for the baseline tests (independent of ivpose.simulate).
+"""Tiny exact synthetic flights for the baseline tests (independent of ivpose.sim.simulate).
 
 The truth is the spec's kinematics integrated with RK4 at 1 ms from body
 velocities and rates that are constant over each 10 ms velocity row, so the
@@ -14,8 +14,8 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from ivpose.camera import R_FORWARD, Camera, euler_rates, euler_zyx_to_matrix
-from ivpose.dataset import Bounds, Dataset, wrap_angle
+from ivpose.model.camera import R_FORWARD, Camera, euler_rates, euler_zyx_to_matrix
+from ivpose.io.dataset import Bounds, Dataset, wrap_angle
 
 FORWARD_CAMERA = Camera(
     width=640, height=480, fx=600.0, fy=600.0, cx=319.5, cy=239.5,

@@ -21,8 +21,8 @@ from ivpose.baselines.ekf import (
     velocity_segments,
 )
 from ivpose.baselines.pnp import camera_from_robot_pose
-from ivpose.dataset import Bounds, wrap_angle
-from ivpose.results import check_epochs
+from ivpose.io.dataset import Bounds, wrap_angle
+from ivpose.io.results import check_epochs
 
 POS_TOL = 1e-3  # sub-millimetre
 ANG_TOL = np.radians(0.01)
@@ -339,7 +339,7 @@ def test_does_not_read_ground_truth(flight):
 
 
 def test_simulated_paper_clean_flight():
-    simulate = pytest.importorskip("ivpose.simulate").simulate
+    simulate = pytest.importorskip("ivpose.sim.simulate").simulate
     ds = simulate("paper-clean", seed=0, duration=20.0)
     epochs = run_ekf(ds)
     check_epochs(ds, epochs)

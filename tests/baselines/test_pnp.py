@@ -13,8 +13,8 @@ from ivpose.baselines.pnp import (
     run_pnp,
     solve_frame,
 )
-from ivpose.dataset import wrap_angle
-from ivpose.results import check_epochs
+from ivpose.io.dataset import wrap_angle
+from ivpose.io.results import check_epochs
 
 POS_TOL = 1e-4  # 0.1 mm
 ANG_TOL = np.radians(0.01)
@@ -117,7 +117,7 @@ def test_does_not_read_ground_truth(flight):
 
 
 def test_simulated_paper_clean_flight():
-    simulate = pytest.importorskip("ivpose.simulate").simulate
+    simulate = pytest.importorskip("ivpose.sim.simulate").simulate
     ds = simulate("paper-clean", seed=0)
     threshold = 2.0 * ds.bounds.pixel
     for ransac in (False, True):

@@ -74,9 +74,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
-from ivpose.camera import Camera
-from ivpose.dataset import Bounds, Dataset, wrap_angle
-from ivpose.results import Epoch
+from ivpose.model.camera import Camera
+from ivpose.io.dataset import Bounds, Dataset, wrap_angle
+from ivpose.io.results import Epoch
 
 #: Chi-square 99 % quantile with 2 degrees of freedom.
 CHI2_2DOF_99 = 9.21

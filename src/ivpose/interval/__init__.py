@@ -5,14 +5,13 @@
 * :class:`Interval`, :class:`IntervalVector` -- readable immutable types;
 * :class:`IntervalArray` and :mod:`ivpose.interval.batch` -- the same
   operations over arrays of intervals, in compiled loops;
-* :func:`run_interval_bench` -- the benchmark behind ``ivpose bench``.
 
 See ``docs/interval.md``.
 """
 
-from . import batch, core, rounding
-from .batch import IntervalArray, bisect_rows, box_is_empty, widths
-from .scalar import (
+from ivpose.interval import batch, core, rounding
+from ivpose.interval.batch import IntervalArray, bisect_rows, box_is_empty, widths
+from ivpose.interval.scalar import (
     Interval,
     IntervalVector,
     abs_rev,
@@ -39,13 +38,6 @@ from .scalar import (
 )
 
 
-def run_interval_bench(console=None, **kwargs):
-    """Run the interval benchmark (see :func:`ivpose.interval.bench.run_interval_bench`)."""
-    from .bench import run_interval_bench as _run
-
-    return _run(console, **kwargs)
-
-
 __all__ = [
     "Interval",
     "IntervalArray",
@@ -67,7 +59,6 @@ __all__ = [
     "mul_rev",
     "pown",
     "rounding",
-    "run_interval_bench",
     "sin",
     "sin_rev",
     "sqr",

@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from . import core, rounding
-from .rounding import guard_rounding_mode
-from .scalar import Interval
+from ivpose.interval import core, rounding
+from ivpose.interval.rounding import guard_rounding_mode
+from ivpose.interval.scalar import Interval
 
 # --- loop factory ---------------------------------------------------------------
 

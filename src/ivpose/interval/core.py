@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .rounding import (
+from ivpose.interval.rounding import (
     INF,
     add_down,
     add_up,

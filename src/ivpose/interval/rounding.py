@@ -472,6 +472,6 @@ def guard_rounding_mode() -> None:
     front-ends call this before every operation.
     """
     if _PROBE_ONE + _PROBE_TINY != _PROBE_ONE or _PROBE_ONE - _PROBE_TINY != _PROBE_ONE:
-        from .fpu import ensure_round_to_nearest
+        from ivpose.interval.fpu import ensure_round_to_nearest
 
         ensure_round_to_nearest()

@@ -26,8 +26,8 @@ from collections.abc import Iterable, Iterator, Sequence
 
 import numpy as np
 
-from . import core
-from .rounding import guard_rounding_mode, sub_up
+from ivpose.interval import core
+from ivpose.interval.rounding import guard_rounding_mode, sub_up
 
 Number = int | float
 

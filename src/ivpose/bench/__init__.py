@@ -1,0 +1,1 @@
+"""Benchmarks printed by `ivpose bench` (ours vs codac, before vs after)."""

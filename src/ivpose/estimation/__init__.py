@@ -1,0 +1,1 @@
+"""Guaranteed estimation: prediction, one-frame solver, the streaming estimator."""

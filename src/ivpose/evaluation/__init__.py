@@ -1,0 +1,1 @@
+"""Scoring against ground truth, the paper experiments, figures, reports, codac oracle."""

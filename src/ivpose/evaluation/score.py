@@ -1,0 +1,238 @@
+"""Scoring of localization results against ground truth.
+
+Rules (see ``docs/dataset-format.md``):
+
+* an ``ok`` epoch with a hull *contains* the truth when every position
+  component lies in ``[lo, hi]`` and every angle ``a`` satisfies
+  ``a + 2 k pi in [lo, hi]`` for some integer ``k`` (:func:`angle_contained`);
+* the fault rate is the fraction of image epochs whose status is ``fault``;
+* mean hull widths are over ``ok`` image epochs with a hull, per component,
+  ignoring epochs where that component is unbounded (counted apart);
+* errors are those of the point estimate at ``ok`` image epochs: horizontal
+  ``hypot(dx, dy)`` in cm and ``|yaw error|`` wrapped to ``(-pi, pi]`` in
+  degrees. Point-estimator epochs (no hull) are scored for errors only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rich.console import Console
+
+    from ivpose.io.dataset import Dataset
+    from ivpose.io.results import Epoch
+
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+TWO_PI = 2.0 * np.pi
+
+
+def angle_contained(lo, hi, a) -> np.ndarray:
+    """Whether ``a + 2 k pi`` lies in ``[lo, hi]`` for some integer ``k``.
+
+    Parameters
+    ----------
+    lo, hi, a : array_like
+        Interval bounds (``lo <= hi``, may extend past +-pi or be infinite)
+        and angles, broadcast together.
+
+    Returns
+    -------
+    ndarray of bool
+        ``False`` for empty intervals (``lo > hi``) and NaNs.
+    """
+    lo, hi, a = np.broadcast_arrays(*(np.asarray(v, float) for v in (lo, hi, a)))
+    with np.errstate(invalid="ignore"):
+        wide = (hi - lo) >= TWO_PI
+        k = np.ceil((lo - a) / TWO_PI)  # smallest k with a + 2 k pi >= lo
+        inside = (a + k * TWO_PI) <= hi
+    ok = np.isfinite(a) & (lo <= hi)
+    return np.asarray(ok & (wide | (np.isfinite(lo) & inside)))
+
+
+def wrap_pi(d) -> np.ndarray:
+    """Wrap angle differences to ``(-pi, pi]``."""
+    return np.pi - np.mod(np.pi - np.asarray(d, float), TWO_PI)
+
+
+def contains(lo: np.ndarray, hi: np.ndarray, truth: np.ndarray) -> bool:
+    """Hull ``[lo, hi]`` (6,) contains pose ``truth`` (6,) (angles modulo 2 pi)."""
+    pos = bool(np.all((lo[:3] <= truth[:3]) & (truth[:3] <= hi[:3])))
+    return pos and bool(np.all(angle_contained(lo[3:], hi[3:], truth[3:])))
+
+
+def stats(values: list[float] | np.ndarray) -> dict[str, float]:
+    """``mean``, ``median``, ``p95`` and ``max`` (NaN when empty)."""
+    v = np.asarray(values, float)
+    if v.size == 0:
+        return dict.fromkeys(("mean", "median", "p95", "max"), math.nan)
+    return {
+        "mean": float(v.mean()),
+        "median": float(np.median(v)),
+        "p95": float(np.percentile(v, 95)),
+        "max": float(v.max()),
+    }
+
+
+def _rate(hits: int, n: int) -> float | None:
+    return hits / n if n else None
+
+
+@dataclass
+class Score:
+    """Summary statistics of one run (SI units unless the name says otherwise)."""
+
+    n_epochs: int
+    n_image: int
+    n_predict: int
+    n_faults: int  # image epochs with status "fault"
+    n_predict_faults: int
+    fault_rate: float | None  # n_faults / n_image
+    has_truth: bool
+    containment_rate: float | None  # over ok epochs with a hull and a truth
+    containment_rate_image: float | None
+    containment_rate_predict: float | None
+    n_not_contained: int
+    mean_width: dict[str, float | None]  # metres / radians, ok image epochs
+    n_unbounded: dict[str, int]
+    err2d_cm: dict[str, float]
+    yaw_deg: dict[str, float]
+    n_scored: int  # ok image epochs with an estimate and a truth
+    not_contained_t: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (NaN -> None); truth-based entries only with ground truth."""
+        d = _clean(asdict(self))
+        if not self.has_truth:
+            for key in (
+                "containment_rate", "containment_rate_image", "containment_rate_predict",
+                "n_not_contained", "err2d_cm", "yaw_deg", "n_scored", "not_contained_t",
+            ):  # fmt: skip
+                d.pop(key)
+        return d
+
+    def print(self, console: Console | None = None) -> None:
+        """Print the score as a rich table."""
+        from rich.console import Console
+        from rich.table import Table
+
+        console = console or Console()
+        table = Table(title="ivpose score", show_header=True)
+        table.add_column("quantity")
+        table.add_column("value", justify="right")
+        for name, value in self._rows():
+            table.add_row(name, value)
+        console.print(table)
+
+    def _rows(self) -> list[tuple[str, str]]:
+        rows = [
+            ("epochs (image / predict)", f"{self.n_epochs} ({self.n_image} / {self.n_predict})"),
+            ("image faults", f"{self.n_faults} ({_pct(self.fault_rate)})"),
+        ]
+        for ax in AXES:
+            w = self.mean_width[ax]
+            scale, unit = (180.0 / np.pi, "deg") if ax in AXES[3:] else (100.0, "cm")
+            txt = "-" if w is None else f"{w * scale:.2f} {unit}"
+            if self.n_unbounded[ax]:
+                txt += f" ({self.n_unbounded[ax]} unbounded)"
+            rows.append((f"mean {ax} width", txt))
+        if self.has_truth:
+            rows += [
+                ("containment (all)", _pct(self.containment_rate)),
+                ("containment (image)", _pct(self.containment_rate_image)),
+                ("containment (predict)", _pct(self.containment_rate_predict)),
+                ("2D error cm mean/median/p95/max", _fmt_stats(self.err2d_cm)),
+                ("yaw error deg mean/median/p95/max", _fmt_stats(self.yaw_deg)),
+            ]
+        return rows
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.2f} %"
+
+
+def _fmt_stats(s: dict[str, float]) -> str:
+    return " / ".join("-" if math.isnan(s[k]) else f"{s[k]:.2f}" for k in s)
+
+
+def _clean(obj: Any) -> Any:
+    """Replace non-finite floats by None, recursively."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _widths(epochs: list[Epoch]) -> tuple[dict[str, float | None], dict[str, int]]:
+    """Mean widths per component over ok image epochs with a hull."""
+    w = [e.hi - e.lo for e in epochs if e.kind == "image" and e.status == "ok" and e.lo is not None]
+    arr = np.array(w, float).reshape(-1, 6)
+    finite = np.isfinite(arr)
+    mean = {}
+    for j, ax in enumerate(AXES):
+        col = arr[finite[:, j], j]
+        mean[ax] = float(col.mean()) if col.size else None
+    return mean, {ax: int((~finite[:, j]).sum()) for j, ax in enumerate(AXES)}
+
+
+def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
+    """Score ``epochs`` (one run) against the dataset's ground truth.
+
+    Parameters
+    ----------
+    dataset : Dataset
+        The dataset the run used; without ground truth only counts and
+        widths are computed.
+    epochs : list of Epoch
+        The run's output epochs.
+    """
+    image = [e for e in epochs if e.kind == "image"]
+    n_faults = sum(e.status == "fault" for e in image)
+    n_pred_faults = sum(e.status == "fault" for e in epochs if e.kind != "image")
+    mean_width, unbounded = _widths(epochs)
+    has_truth = dataset.groundtruth is not None
+    hits = {"image": [0, 0], "predict": [0, 0]}
+    missed: list[float] = []
+    err2d, yaw = [], []
+    for e in epochs if has_truth else []:
+        truth = dataset.truth_at(e.t) if e.status == "ok" else None
+        if truth is None:
+            continue
+        if e.lo is not None and e.hi is not None:
+            inside = contains(np.asarray(e.lo, float), np.asarray(e.hi, float), truth)
+            hits[e.kind][0] += int(inside)
+            hits[e.kind][1] += 1
+            if not inside:
+                missed.append(float(e.t))
+        if e.kind == "image" and e.estimate is not None:
+            est = np.asarray(e.estimate, float)
+            err2d.append(100.0 * float(np.hypot(*(est[:2] - truth[:2]))))
+            yaw.append(float(np.degrees(abs(wrap_pi(est[5] - truth[5])))))
+    n_hit = hits["image"][0] + hits["predict"][0]
+    n_all = hits["image"][1] + hits["predict"][1]
+    return Score(
+        n_epochs=len(epochs),
+        n_image=len(image),
+        n_predict=len(epochs) - len(image),
+        n_faults=n_faults,
+        n_predict_faults=n_pred_faults,
+        fault_rate=_rate(n_faults, len(image)),
+        has_truth=has_truth,
+        containment_rate=_rate(n_hit, n_all),
+        containment_rate_image=_rate(*hits["image"]),
+        containment_rate_predict=_rate(*hits["predict"]),
+        n_not_contained=n_all - n_hit,
+        mean_width=mean_width,
+        n_unbounded=unbounded,
+        err2d_cm=stats(err2d),
+        yaw_deg=stats(yaw),
+        n_scored=len(err2d),
+        not_contained_t=missed,
+    )

@@ -1,0 +1,1 @@
+"""Reading and writing datasets and result folders (no computation, no scoring)."""

@@ -1,0 +1,749 @@
+"""Flight dataset folders: types, strict reader/validator and writer.
+
+The format is the public contract of ``shared/spec/dataset.md`` (explained in
+``docs/dataset-format.md``). :func:`load_dataset` accepts exactly that, plus
+the documented compatible extensions (extra trailing CSV columns, extra YAML
+keys, a UTF-8 byte-order mark, numbers written as YAML strings such as
+``1e-3``), and refuses everything else with a :class:`DatasetError` whose
+message names the file, the line (or YAML key) and the problem.
+
+:func:`write_dataset` writes a folder that :func:`load_dataset` reads back
+bit-for-bit (floats are written with ``repr``); it writes into a temporary
+folder, validates it with :func:`load_dataset`, and only then moves the files
+into place, so nothing partial is left behind on error.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import shutil
+import uuid
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ivpose.model.camera import Camera
+
+FORMAT = "ivpose-dataset/1"
+
+#: Maximum age of the attitude/altitude row used for a frame (spec rule).
+SENSOR_MAX_AGE = 0.05
+#: Slack on :data:`SENSOR_MAX_AGE` for decimal times (``3.05 - 3.0`` is not 0.05).
+_AGE_SLACK = 1e-9
+
+FRAMES = ("t", "frame")
+DETECTIONS = ("frame", "landmark_id", "u", "v")
+ATTITUDE = ("t", "roll", "pitch")
+ALTITUDE = ("t", "z")
+VELOCITY = ("t", "vx", "vy", "vz", "wx", "wy", "wz")
+GROUNDTRUTH = ("t", "x", "y", "z", "roll", "pitch", "yaw")
+
+#: Files a dataset folder may contain (the last one is optional).
+DATASET_FILES = (
+    "dataset.yaml",
+    "frames.csv",
+    "detections.csv",
+    "attitude.csv",
+    "altitude.csv",
+    "velocity.csv",
+    "groundtruth.csv",
+)
+
+_KNOWN_KEYS = ("format", "name", "camera", "landmarks", "bounds")
+
+
+class DatasetError(ValueError):
+    """Malformed dataset; the message names the file, line or key, and the problem."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Half-widths of the bounded-error model (SI units, all non-negative)."""
+
+    pixel: float
+    landmark: float
+    altitude: float
+    attitude: float
+    velocity: float
+    angular_rate: float
+
+
+@dataclass(eq=False)
+class Dataset:
+    """One flight: camera, landmarks, bounds, image epochs and sensor streams.
+
+    Parameters
+    ----------
+    name : str
+        Free text from ``dataset.yaml``.
+    camera : Camera
+        Intrinsics, distortion and mounting.
+    landmark_ids, landmarks : ndarray
+        ``(L,)`` ids and ``(L, 3)`` world positions, in ``dataset.yaml`` order.
+    bounds : Bounds
+        Error bounds.
+    frame_t, frame_ids : ndarray
+        ``(F,)`` image epoch times and frame numbers, as in ``frames.csv``.
+    detections : list of (ndarray, ndarray)
+        Per frame index: landmark ids ``(k,)`` and pixels ``(k, 2)``.
+    attitude, altitude, velocity : ndarray
+        ``(n, 3)`` t, roll, pitch; ``(n, 2)`` t, z; ``(n, 7)`` t, v_b, w_b.
+    groundtruth : ndarray or None
+        ``(n, 7)`` t, x, y, z, roll, pitch, yaw.
+    extras : dict
+        Top-level ``dataset.yaml`` keys outside the spec (e.g. ``simulation``,
+        ``injected_faults``); written back unchanged.
+    frame_t_text : list of str or None
+        The ``t`` text of each ``frames.csv`` row (``None``: use ``repr``).
+    """
+
+    name: str
+    camera: Camera
+    landmark_ids: np.ndarray
+    landmarks: np.ndarray
+    bounds: Bounds
+    frame_t: np.ndarray
+    frame_ids: np.ndarray
+    detections: list[tuple[np.ndarray, np.ndarray]]
+    attitude: np.ndarray
+    altitude: np.ndarray
+    velocity: np.ndarray
+    groundtruth: np.ndarray | None
+    extras: dict = field(default_factory=dict)
+    frame_t_text: list[str] | None = None
+    _truth_cache: tuple | None = field(default=None, init=False, repr=False)
+
+    @property
+    def n_frames(self) -> int:
+        """Number of image epochs."""
+        return len(self.frame_t)
+
+    def frame_text(self, i: int) -> str:
+        """The ``t`` of frame index ``i`` as text, exactly as ``frames.csv`` has it."""
+        if self.frame_t_text is not None:
+            return self.frame_t_text[i]
+        return repr(float(self.frame_t[i]))
+
+    def landmark_position(self, lid: int) -> np.ndarray:
+        """World position ``(3,)`` of landmark ``lid`` (``KeyError`` if unknown)."""
+        hit = np.flatnonzero(self.landmark_ids == lid)
+        if hit.size == 0:
+            raise KeyError(f"unknown landmark id {lid}")
+        return self.landmarks[hit[0]].copy()
+
+    def sensor_prior(self, i: int) -> tuple[float, float, float]:
+        """Measured ``(z, roll, pitch)`` for frame index ``i``.
+
+        Spec rule: the row at the frame time, else the latest row before it;
+        that row must be at most 0.05 s old.
+        """
+        t = float(self.frame_t[i])
+        k_alt = _sensor_row(self.altitude[:, 0], t)
+        k_att = _sensor_row(self.attitude[:, 0], t)
+        if k_alt is None or k_att is None:
+            which = "altitude" if k_alt is None else "attitude"
+            raise DatasetError(f"frame index {i} (t={t!r}): no {which} row within 0.05 s")
+        z = float(self.altitude[k_alt, 1])
+        return z, float(self.attitude[k_att, 1]), float(self.attitude[k_att, 2])
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        """Velocity row ``(6,)`` in force at ``t`` (row i covers ``[t_i, t_(i+1))``)."""
+        k = int(np.searchsorted(self.velocity[:, 0], t, side="right")) - 1
+        if k < 0:
+            raise ValueError(f"t={t!r} is before the first velocity row")
+        return self.velocity[k, 1:].copy()
+
+    def truth_at(self, t: float) -> np.ndarray | None:
+        """Ground-truth pose ``(6,)`` linearly interpolated at ``t``.
+
+        Angles are unwrapped before interpolating and wrapped to ``[-pi, pi)``
+        after. ``None`` without ground truth or outside its time range.
+        """
+        gt = self.groundtruth
+        if gt is None or len(gt) == 0 or not gt[0, 0] <= t <= gt[-1, 0]:
+            return None
+        if self._truth_cache is None or self._truth_cache[0] is not gt:
+            unwrapped = gt.copy()
+            unwrapped[:, 4:] = np.unwrap(gt[:, 4:], axis=0)
+            self._truth_cache = (gt, unwrapped)
+        u = self._truth_cache[1]
+        pose = np.array([np.interp(t, u[:, 0], u[:, c]) for c in range(1, 7)])
+        pose[3:] = wrap_angle(pose[3:])
+        return pose
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to ``[-pi, pi)``."""
+    return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _sensor_row(times: np.ndarray, t: float) -> int | None:
+    """Index of the row used at ``t`` by the spec rule, ``None`` if none qualifies."""
+    k = int(np.searchsorted(times, t, side="right")) - 1
+    if k < 0 or t - times[k] > SENSOR_MAX_AGE + _AGE_SLACK:
+        return None
+    return k
+
+
+# ----------------------------------------------------------------------------
+# CSV reading
+# ----------------------------------------------------------------------------
+
+
+@dataclass
+class _Table:
+    """Parsed CSV: one column of text per spec column, plus the line numbers."""
+
+    name: str
+    columns: dict[str, list[str]]
+    lines: list[int]
+
+    def floats(self, col: str) -> np.ndarray:
+        """Finite floats of column ``col`` (DatasetError otherwise)."""
+        try:
+            values = np.array(self.columns[col], dtype=float)
+        except ValueError:
+            values = None
+        if values is None or not np.all(np.isfinite(values)):  # find the culprit's line
+            values = np.array([self.float_at(col, k) for k in range(len(self.lines))], float)
+        return values.reshape(len(self.lines))
+
+    def ints(self, col: str, minimum: int | None = None) -> np.ndarray:
+        """Integers of column ``col``, optionally ``>= minimum``."""
+        return np.array([self.int_at(col, k, minimum) for k in range(len(self.lines))], np.int64)
+
+    def float_at(self, col: str, k: int) -> float:
+        """Finite float in column ``col`` of row ``k``."""
+        text = self.columns[col][k]
+        try:
+            value = float(text)
+        except ValueError:
+            raise self.error(k, f"{col} '{text}' is not a number") from None
+        if not math.isfinite(value):
+            raise self.error(k, f"{col} is {text} (NaN and infinite values are refused)")
+        return value
+
+    def int_at(self, col: str, k: int, minimum: int | None = None) -> int:
+        """Integer in column ``col`` of row ``k``, optionally ``>= minimum``."""
+        text = self.columns[col][k]
+        try:
+            value = int(text)
+        except ValueError:
+            raise self.error(k, f"{col} '{text}' is not an integer") from None
+        if minimum is not None and value < minimum:
+            raise self.error(k, f"{col} {value} is negative")
+        return value
+
+    def error(self, k: int, problem: str) -> DatasetError:
+        """Error naming the file and line of row ``k``."""
+        return DatasetError(f"{self.name} line {self.lines[k]}: {problem}")
+
+
+def _check_header(name: str, lineno: int, found: list[str], expected: Sequence[str]) -> None:
+    """Spec columns must come first, in order; extra columns may follow."""
+    want = ",".join(expected)
+    for j, col in enumerate(expected):
+        if j >= len(found):
+            raise DatasetError(
+                f"{name} line {lineno}: missing column '{col}' (header must be '{want}')"
+            )
+        if found[j] != col:
+            where = f"column {j + 1} is '{found[j]}', expected '{col}'"
+            if col in found:
+                problem = f"misordered columns: {where} (header must start with '{want}')"
+            else:
+                problem = f"missing or misnamed column '{col}': {where} (header must be '{want}')"
+            raise DatasetError(f"{name} line {lineno}: {problem}")
+    dup = {c for c in found if found.count(c) > 1}
+    if dup:
+        raise DatasetError(f"{name} line {lineno}: duplicate column(s) {sorted(dup)}")
+
+
+def _data_lines(path: Path) -> Iterable[tuple[int, str]]:
+    """Yield ``(line number, line)`` skipping blank and ``#`` lines."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise DatasetError(f"{path.name}: file is missing ({path})") from None
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{path.name}: not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise DatasetError(f"{path.name}: cannot be read ({exc.strerror})") from None
+    for lineno, line in enumerate(io.StringIO(text, newline=None), 1):
+        stripped = line.strip()
+        if stripped and not stripped.startswith("#"):
+            yield lineno, stripped
+
+
+def read_csv_table(
+    path: Path,
+    expected: Sequence[str],
+    keep_extra: bool = False,
+    required: Sequence[str] | None = None,
+) -> _Table:
+    """Read a spec CSV file with the ``csv`` module.
+
+    Parameters
+    ----------
+    path : Path
+        File to read.
+    expected : sequence of str
+        The spec header; extra trailing columns are accepted.
+    keep_extra : bool
+        Keep extra columns in the table (default: dropped).
+    required : sequence of str, optional
+        Columns that may not be empty (default: all of ``expected``).
+    """
+    name = path.name
+    required = set(expected if required is None else required)
+    header: list[str] | None = None
+    cols: list[str] = []
+    columns: dict[str, list[str]] = {}
+    lines: list[int] = []
+    current = [0]
+
+    def numbered() -> Iterable[str]:
+        for lineno, line in _data_lines(path):
+            current[0] = lineno
+            yield line
+
+    for raw in csv.reader(numbered()):  # one record per line: fields never contain newlines
+        lineno = current[0]
+        row = [cell.strip() for cell in raw]
+        if header is None:
+            _check_header(name, lineno, row, expected)
+            header = row
+            cols = header if keep_extra else list(expected)
+            columns = {c: [] for c in cols}
+            continue
+        if len(row) != len(header):
+            raise DatasetError(
+                f"{name} line {lineno}: {len(row)} fields, the header has {len(header)}"
+            )
+        for j, col in enumerate(cols):
+            if row[j] == "" and col in required:
+                raise DatasetError(f"{name} line {lineno}: empty value in column '{col}'")
+            columns[col].append(row[j])
+        lines.append(lineno)
+    if header is None:
+        raise DatasetError(f"{name}: no header line (expected '{','.join(expected)}')")
+    return _Table(name, columns, lines)
+
+
+def _increasing(table: _Table, t: np.ndarray) -> None:
+    """Refuse a ``t`` column that is not strictly increasing."""
+    bad = np.flatnonzero(np.diff(t) <= 0.0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        texts = table.columns["t"]
+        raise table.error(k, f"t is not increasing ({texts[k]} after {texts[k - 1]})")
+
+
+def _time_series(folder: Path, name: str, expected: Sequence[str]) -> tuple[np.ndarray, _Table]:
+    """Read a ``t,...`` file into an ``(n, len(expected))`` array."""
+    table = read_csv_table(folder / name, expected)
+    data = np.column_stack([table.floats(c) for c in expected]) if table.lines else None
+    if data is None:
+        data = np.zeros((0, len(expected)))
+    _increasing(table, data[:, 0])
+    return data, table
+
+
+# ----------------------------------------------------------------------------
+# YAML reading
+# ----------------------------------------------------------------------------
+
+
+def _yaml_error(key: str, problem: str) -> DatasetError:
+    return DatasetError(f"dataset.yaml key '{key}': {problem}")
+
+
+def _get(mapping: Any, key: str, path: str) -> Any:
+    """``mapping[key]``, refusing a missing key or a non-mapping parent."""
+    if not isinstance(mapping, dict):
+        raise _yaml_error(path, "must be a mapping")
+    if key not in mapping or mapping[key] is None:
+        raise _yaml_error(f"{path}.{key}" if path else key, "is missing")
+    return mapping[key]
+
+
+def _number(value: Any, key: str, minimum: float | None = None) -> float:
+    """A finite YAML number (numeric strings such as ``1e-3`` are accepted)."""
+    if isinstance(value, bool):
+        raise _yaml_error(key, f"{value!r} is not a number")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise _yaml_error(key, f"{value!r} is not a number") from None
+    if not math.isfinite(x):
+        raise _yaml_error(key, f"{value!r} is not finite")
+    if minimum is not None and x < minimum:
+        raise _yaml_error(key, f"{x!r} is negative" if minimum == 0 else f"{x!r} < {minimum}")
+    return x
+
+
+def _integer(value: Any, key: str) -> int:
+    """A YAML integer (no bool, no fraction)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+        raise _yaml_error(key, f"{value!r} is not an integer")
+    return int(value)
+
+
+def _matrix(value: Any, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A nested list of finite numbers of the given shape."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _yaml_error(key, f"must be numbers of shape {shape}") from None
+    if arr.shape != shape:
+        raise _yaml_error(key, f"has shape {arr.shape}, expected {shape}")
+    if not np.all(np.isfinite(arr)):
+        raise _yaml_error(key, "contains NaN or infinite values")
+    return arr
+
+
+def _parse_camera(cam: Any) -> Camera:
+    """The ``camera`` section."""
+    if not isinstance(cam, dict):
+        raise _yaml_error("camera", "must be a mapping")
+    size = {k: _integer(_get(cam, k, "camera"), f"camera.{k}") for k in ("width", "height")}
+    intr = {k: _number(_get(cam, k, "camera"), f"camera.{k}") for k in ("fx", "fy", "cx", "cy")}
+    for k in ("width", "height", "fx", "fy"):
+        if ({**size, **intr})[k] <= 0:
+            raise _yaml_error(f"camera.{k}", "must be positive")
+    dist = cam.get("distortion")
+    dist = np.zeros(5) if dist is None else _matrix(dist, "camera.distortion", (5,))
+    mount = _get(cam, "T_robot_camera", "camera")
+    key = "camera.T_robot_camera"
+    rot = _matrix(_get(mount, "rotation", key), f"{key}.rotation", (3, 3))
+    trans = _matrix(_get(mount, "translation", key), f"{key}.translation", (3,))
+    try:
+        return Camera(**size, **intr, distortion=dist, R_rc=rot, t_rc=trans)
+    except ValueError as exc:
+        raise _yaml_error(f"{key}.rotation", str(exc)) from None
+
+
+def _parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The ``landmarks`` list: unique integer ids and finite positions."""
+    if not isinstance(items, list):
+        raise _yaml_error("landmarks", "must be a list of {id, x, y, z}")
+    ids: list[int] = []
+    pos: list[list[float]] = []
+    for j, item in enumerate(items):
+        key = f"landmarks[{j}]"
+        lid = _integer(_get(item, "id", key), f"{key}.id")
+        if lid in ids:
+            raise _yaml_error(f"{key}.id", f"duplicate landmark id {lid}")
+        ids.append(lid)
+        pos.append([_number(_get(item, c, key), f"{key}.{c}") for c in "xyz"])
+    return np.array(ids, np.int64), np.array(pos, float).reshape(-1, 3)
+
+
+def _parse_bounds(section: Any) -> Bounds:
+    """The ``bounds`` section: every bound present, finite and non-negative."""
+    if not isinstance(section, dict):
+        raise _yaml_error("bounds", "must be a mapping")
+    values = {}
+    for f in fields(Bounds):
+        values[f.name] = _number(_get(section, f.name, "bounds"), f"bounds.{f.name}", minimum=0)
+    return Bounds(**values)
+
+
+def _read_yaml(path: Path) -> dict:
+    """Safe-load ``dataset.yaml`` into a mapping."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise DatasetError(f"dataset.yaml: file is missing ({path})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"dataset.yaml: cannot be read ({exc})") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise DatasetError(f"dataset.yaml{where}: malformed YAML ({problem})") from None
+    if not isinstance(doc, dict):
+        raise DatasetError("dataset.yaml: top level must be a mapping of keys")
+    return doc
+
+
+# ----------------------------------------------------------------------------
+# Dataset loading
+# ----------------------------------------------------------------------------
+
+
+def _frames(folder: Path) -> tuple[np.ndarray, np.ndarray, list[str], _Table]:
+    """``frames.csv``: increasing t, unique non-negative frame numbers."""
+    table = read_csv_table(folder / "frames.csv", FRAMES)
+    if not table.lines:
+        raise DatasetError("frames.csv: no frames (at least one image epoch is required)")
+    t = table.floats("t")
+    ids = table.ints("frame", minimum=0)
+    _increasing(table, t)
+    first: dict[int, int] = {}
+    for k, fid in enumerate(ids.tolist()):
+        if fid in first:
+            raise table.error(k, f"duplicate frame {fid} (first at line {table.lines[first[fid]]})")
+        first[fid] = k
+    return t, ids, list(table.columns["t"]), table
+
+
+def _detections(
+    folder: Path, frame_ids: np.ndarray, landmark_ids: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``detections.csv`` grouped per frame index, file order kept."""
+    table = read_csv_table(folder / "detections.csv", DETECTIONS)
+    fr = table.ints("frame", minimum=0)
+    lid = table.ints("landmark_id")
+    uv = np.column_stack([table.floats("u"), table.floats("v")]) if table.lines else None
+    index = {int(f): i for i, f in enumerate(frame_ids)}
+    known = set(landmark_ids.tolist())
+    rows: list[list[int]] = [[] for _ in frame_ids]
+    for k in range(len(table.lines)):
+        if int(fr[k]) not in index:
+            raise table.error(k, f"frame {fr[k]} is not in frames.csv")
+        if int(lid[k]) not in known:
+            raise table.error(k, f"unknown landmark id {lid[k]} (not in dataset.yaml landmarks)")
+        rows[index[int(fr[k])]].append(k)
+    out = []
+    for ks in rows:
+        sel = np.array(ks, np.int64)
+        out.append((lid[sel], uv[sel] if uv is not None else np.zeros((0, 2))))
+    return out
+
+
+def _check_sensor_cover(
+    frames: _Table, frame_t: np.ndarray, name: str, data: np.ndarray, table: _Table
+) -> None:
+    """Every frame needs a row at its time or at most 0.05 s before (spec rule)."""
+    for k, t in enumerate(frame_t):
+        if _sensor_row(data[:, 0], float(t)) is not None:
+            continue
+        j = int(np.searchsorted(data[:, 0], t, side="right")) - 1
+        latest = "there is no earlier row"
+        if j >= 0:
+            latest = (
+                f"latest earlier row is t={table.columns['t'][j]} ({name} line {table.lines[j]})"
+            )
+        raise frames.error(
+            k, f"frame at t={frames.columns['t'][k]} has no {name} row within 0.05 s: {latest}"
+        )
+
+
+def _check_velocity_cover(frames: _Table, frame_t: np.ndarray, vel: np.ndarray, table: _Table):
+    """The first velocity row must be at or before the first frame time."""
+    if len(vel) == 0:
+        raise DatasetError("velocity.csv: no rows (velocity must cover every frame time)")
+    if vel[0, 0] > frame_t[0]:
+        raise table.error(
+            0,
+            f"first velocity row t={table.columns['t'][0]} is after the first frame time "
+            f"t={frames.columns['t'][0]} (frames.csv line {frames.lines[0]}): "
+            "velocity must cover every frame time",
+        )
+
+
+def _format_check(doc: dict) -> None:
+    fmt = _get(doc, "format", "")
+    if fmt != FORMAT:
+        raise _yaml_error("format", f"is {fmt!r}, expected {FORMAT!r}")
+
+
+def load_dataset(path: str | os.PathLike) -> Dataset:
+    """Read and validate a dataset folder.
+
+    Parameters
+    ----------
+    path : path-like
+        The dataset folder.
+
+    Returns
+    -------
+    Dataset
+
+    Raises
+    ------
+    DatasetError
+        On any departure from the format; the message names the file, the
+        line (or the YAML key) and the problem.
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise DatasetError(f"{folder}: dataset folder not found")
+    doc = _read_yaml(folder / "dataset.yaml")
+    _format_check(doc)
+    name = str(doc.get("name") if doc.get("name") is not None else folder.name)
+    camera = _parse_camera(_get(doc, "camera", ""))
+    landmark_ids, landmarks = _parse_landmarks(_get(doc, "landmarks", ""))
+    bounds = _parse_bounds(_get(doc, "bounds", ""))
+    frame_t, frame_ids, frame_text, frames = _frames(folder)
+    detections = _detections(folder, frame_ids, landmark_ids)
+    attitude, att_table = _time_series(folder, "attitude.csv", ATTITUDE)
+    altitude, alt_table = _time_series(folder, "altitude.csv", ALTITUDE)
+    velocity, vel_table = _time_series(folder, "velocity.csv", VELOCITY)
+    _check_sensor_cover(frames, frame_t, "attitude.csv", attitude, att_table)
+    _check_sensor_cover(frames, frame_t, "altitude.csv", altitude, alt_table)
+    _check_velocity_cover(frames, frame_t, velocity, vel_table)
+    groundtruth = None
+    if (folder / "groundtruth.csv").exists():
+        groundtruth, _ = _time_series(folder, "groundtruth.csv", GROUNDTRUTH)
+    extras = {k: v for k, v in doc.items() if k not in _KNOWN_KEYS}
+    return Dataset(
+        name=name,
+        camera=camera,
+        landmark_ids=landmark_ids,
+        landmarks=landmarks,
+        bounds=bounds,
+        frame_t=frame_t,
+        frame_ids=frame_ids,
+        detections=detections,
+        attitude=attitude,
+        altitude=altitude,
+        velocity=velocity,
+        groundtruth=groundtruth,
+        extras=extras,
+        frame_t_text=frame_text,
+    )
+
+
+# ----------------------------------------------------------------------------
+# Writing
+# ----------------------------------------------------------------------------
+
+
+def fmt_float(x: float) -> str:
+    """Shortest text that reads back as the same float (``inf``, ``-inf`` kept)."""
+    return repr(float(x))
+
+
+def to_builtin(obj: Any) -> Any:
+    """Recursively convert numpy scalars/arrays (and tuples) to plain Python."""
+    if isinstance(obj, dict):
+        return {str(k): to_builtin(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_builtin(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_builtin(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def csv_text(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _series_text(header: Sequence[str], data: np.ndarray) -> str:
+    """Numeric table as CSV (plain floats never need quoting); ``repr`` round-trips."""
+    body = (",".join(map(repr, row)) for row in np.asarray(data, float).tolist())
+    return "\n".join([",".join(header), *body]) + "\n"
+
+
+def _yaml_text(ds: Dataset) -> str:
+    cam = ds.camera
+    doc = {
+        "format": FORMAT,
+        "name": ds.name,
+        "camera": {
+            "width": int(cam.width),
+            "height": int(cam.height),
+            "fx": float(cam.fx),
+            "fy": float(cam.fy),
+            "cx": float(cam.cx),
+            "cy": float(cam.cy),
+            "distortion": cam.distortion.tolist(),
+            "T_robot_camera": {"rotation": cam.R_rc.tolist(), "translation": cam.t_rc.tolist()},
+        },
+        "landmarks": [
+            {"id": int(i), "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+            for i, p in zip(ds.landmark_ids, ds.landmarks, strict=True)
+        ],
+        "bounds": {f.name: float(getattr(ds.bounds, f.name)) for f in fields(Bounds)},
+    }
+    clash = set(ds.extras) & set(_KNOWN_KEYS)
+    if clash:
+        raise DatasetError(f"dataset.yaml: extras may not redefine spec keys {sorted(clash)}")
+    doc.update(to_builtin(ds.extras))
+    try:
+        return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
+    except yaml.YAMLError as exc:
+        raise DatasetError(f"dataset.yaml: extras cannot be written as YAML ({exc})") from None
+
+
+def _dataset_texts(ds: Dataset) -> dict[str, str]:
+    """Every file of the dataset folder, as text."""
+    frame_rows = [[ds.frame_text(i), str(int(f))] for i, f in enumerate(ds.frame_ids)]
+    det_rows = []
+    for fid, (lids, uv) in zip(ds.frame_ids, ds.detections, strict=True):
+        for lid, (u, v) in zip(lids, np.asarray(uv, float).reshape(-1, 2), strict=True):
+            det_rows.append([str(int(fid)), str(int(lid)), fmt_float(u), fmt_float(v)])
+    texts = {
+        "dataset.yaml": _yaml_text(ds),
+        "frames.csv": csv_text(FRAMES, frame_rows),
+        "detections.csv": csv_text(DETECTIONS, det_rows),
+        "attitude.csv": _series_text(ATTITUDE, ds.attitude),
+        "altitude.csv": _series_text(ALTITUDE, ds.altitude),
+        "velocity.csv": _series_text(VELOCITY, ds.velocity),
+    }
+    if ds.groundtruth is not None:
+        texts["groundtruth.csv"] = _series_text(GROUNDTRUTH, ds.groundtruth)
+    return texts
+
+
+def write_folder(
+    dest: str | os.PathLike,
+    texts: dict[str, str],
+    managed: Sequence[str],
+    validate: Callable[[Path], object] | None = None,
+) -> None:
+    """Write ``texts`` (file name -> content) as folder ``dest``, all or nothing.
+
+    The files go to a temporary sibling folder first, ``validate(tmp)`` may
+    check them, then they are moved into place. Files of ``managed`` that are
+    not in ``texts`` are removed from an existing ``dest`` (stale outputs);
+    other files in ``dest`` are left alone. On any error nothing is changed.
+    """
+    dest = Path(dest)
+    if dest.exists() and not dest.is_dir():
+        raise DatasetError(f"{dest}: exists and is not a folder")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.parent / f".{dest.name}.{uuid.uuid4().hex[:12]}.tmp"
+    tmp.mkdir()  # honours the umask, unlike tempfile.mkdtemp
+    try:
+        for name, text in texts.items():
+            (tmp / name).write_text(text, encoding="utf-8")
+        if validate is not None:
+            validate(tmp)
+        if not dest.exists():
+            os.rename(tmp, dest)
+            return
+        for name in texts:
+            os.replace(tmp / name, dest / name)
+        for name in set(managed) - set(texts):
+            (dest / name).unlink(missing_ok=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_dataset(ds: Dataset, path: str | os.PathLike) -> None:
+    """Write ``ds`` as a dataset folder (validated by reading it back).
+
+    Raises
+    ------
+    DatasetError
+        If the dataset does not satisfy the format; nothing is written then.
+    """
+    write_folder(path, _dataset_texts(ds), DATASET_FILES, validate=load_dataset)

@@ -1,0 +1,322 @@
+"""Result folders of ``ivpose run``: ``epochs.csv``, ``estimate.tum``, ``summary.json``.
+
+:func:`write_results` checks the epochs against the dataset (every frame
+exactly one image row at the frame's time, consistent hulls), builds all
+three files in memory, writes them to a temporary folder, reads
+``epochs.csv`` back, and only then moves the files into place: on error
+nothing is written. :func:`read_results` is the strict reader.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ivpose.io.dataset import (
+    Dataset,
+    DatasetError,
+    csv_text,
+    fmt_float,
+    read_csv_table,
+    to_builtin,
+    write_folder,
+)
+from ivpose.evaluation.score import AXES, _clean, score
+
+BOUND_COLUMNS = tuple(f"{ax}_{side}" for ax in AXES for side in ("lo", "hi"))
+EPOCH_COLUMNS = ("t", "frame", "kind", "status", "n_landmarks", "n_boxes", *BOUND_COLUMNS, *AXES)
+RESULT_FILES = ("epochs.csv", "estimate.tum", "summary.json")
+KINDS = ("image", "predict")
+STATUSES = ("ok", "fault")
+
+
+class ResultError(DatasetError):
+    """Epochs inconsistent with the dataset or the result format."""
+
+
+@dataclass
+class Epoch:
+    """One output epoch (a row of ``epochs.csv``).
+
+    Parameters
+    ----------
+    t : float
+        Epoch time; for image epochs the frame's time.
+    frame : int or None
+        Frame number for image epochs, ``None`` for predict epochs.
+    kind : str
+        ``"image"`` or ``"predict"``.
+    status : str
+        ``"ok"`` or ``"fault"`` (empty solution set).
+    n_landmarks, n_boxes : int
+        Detections used, boxes in the outer subpaving.
+    lo, hi : ndarray or None
+        ``(6,)`` hull of the pose domain; ``None`` on faults or for point
+        estimators. ``+-inf`` allowed, NaN not.
+    estimate : ndarray or None
+        ``(6,)`` finite point estimate, or ``None`` (empty columns).
+    extra : dict
+        Extension columns, written after the spec columns.
+    """
+
+    t: float
+    frame: int | None
+    kind: str
+    status: str
+    n_landmarks: int
+    n_boxes: int
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
+    estimate: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------
+# Checks
+# ----------------------------------------------------------------------------
+
+
+def _vec(v: Any, what: str, where: str, allow_inf: bool) -> np.ndarray:
+    arr = np.asarray(v, float)
+    if arr.shape != (6,):
+        raise ResultError(f"{where}: {what} has shape {arr.shape}, expected (6,)")
+    bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
+    if bad.any():
+        raise ResultError(f"{where}: {what} has {'NaN' if allow_inf else 'non-finite'} values")
+    return arr
+
+
+def _check_epoch(e: Epoch, where: str) -> None:
+    """Field-level consistency of one epoch."""
+    if e.kind not in KINDS or e.status not in STATUSES:
+        raise ResultError(f"{where}: kind/status must be image|predict and ok|fault")
+    if not math.isfinite(e.t):
+        raise ResultError(f"{where}: t is not finite")
+    if e.kind == "predict" and e.frame is not None:
+        raise ResultError(f"{where}: predict epochs have no frame")
+    if min(int(e.n_landmarks), int(e.n_boxes)) < 0:
+        raise ResultError(f"{where}: negative n_landmarks or n_boxes")
+    if e.status == "ok" and (e.lo is None) != (e.hi is None):
+        raise ResultError(f"{where}: lo and hi must be given together")
+    if e.status == "ok" and e.lo is not None:
+        lo, hi = _vec(e.lo, "lo", where, True), _vec(e.hi, "hi", where, True)
+        if np.any(lo > hi):
+            raise ResultError(f"{where}: lo > hi")
+    if e.status == "ok" and e.estimate is not None:
+        _vec(e.estimate, "estimate (pass None when undefined)", where, False)
+    clash = set(e.extra) & set(EPOCH_COLUMNS)
+    if clash:
+        raise ResultError(f"{where}: extra columns may not reuse spec names {sorted(clash)}")
+
+
+def check_epochs(dataset: Dataset, epochs: Sequence[Epoch]) -> dict[int, str]:
+    """Check the epochs against the dataset; return epoch index -> frame ``t`` text.
+
+    Every epoch must be well-formed and every frame must have exactly one
+    image epoch at its time (:class:`ResultError` otherwise).
+    """
+    for n, e in enumerate(epochs):
+        _check_epoch(e, f"epoch {n} (t={e.t!r}, {e.kind})")
+    index = {int(f): i for i, f in enumerate(dataset.frame_ids)}
+    seen: dict[int, int] = {}
+    texts = {}
+    for n, e in enumerate(epochs):
+        if e.kind != "image":
+            continue
+        if e.frame is None or int(e.frame) not in index:
+            raise ResultError(f"epoch {n}: image epoch with unknown frame {e.frame!r}")
+        if int(e.frame) in seen:
+            raise ResultError(f"epoch {n}: second image epoch for frame {e.frame}")
+        i = seen[int(e.frame)] = index[int(e.frame)]
+        if abs(e.t - dataset.frame_t[i]) > 1e-9 * max(1.0, abs(e.t)):
+            raise ResultError(f"epoch {n}: t={e.t!r} is not frame {e.frame}'s t")
+        texts[n] = dataset.frame_text(i)
+    missing = sorted(set(index) - set(seen))
+    if missing:
+        raise ResultError(f"{len(missing)} frame(s) without an image epoch, e.g. {missing[:5]}")
+    return texts
+
+
+# ----------------------------------------------------------------------------
+# Writing
+# ----------------------------------------------------------------------------
+
+
+def _extra_text(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (float, np.floating)):
+        return fmt_float(v)
+    return str(v.item() if isinstance(v, np.generic) else v)
+
+
+def _row(e: Epoch, t_text: str, extra_cols: list[str]) -> list[str]:
+    ok = e.status == "ok"
+    bounds = [""] * 12
+    if ok and e.lo is not None:
+        lo, hi = np.asarray(e.lo, float), np.asarray(e.hi, float)
+        bounds = [fmt_float(x) for pair in zip(lo, hi, strict=True) for x in pair]
+    est = [""] * 6
+    if ok and e.estimate is not None:
+        est = [fmt_float(x) for x in np.asarray(e.estimate, float)]
+    frame = "" if e.frame is None else str(int(e.frame))
+    head = [t_text, frame, e.kind, e.status, str(int(e.n_landmarks)), str(int(e.n_boxes))]
+    return head + bounds + est + [_extra_text(e.extra.get(c)) for c in extra_cols]
+
+
+def quaternion_xyzw(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Unit quaternion ``(qx, qy, qz, qw)`` of ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+
+
+def _tum_line(t_text: str, est: np.ndarray) -> str:
+    q = quaternion_xyzw(est[3], est[4], est[5])
+    return " ".join([t_text, *(fmt_float(x) for x in (*est[:3], *q))])
+
+
+def _sorted(epochs: Sequence[Epoch], frame_t: dict[int, float]) -> list[int]:
+    """Epoch indices by time (image epochs at their frame's exact time; a predict
+    epoch before an image epoch at the same t)."""
+
+    def key(n: int) -> tuple[float, bool]:
+        return frame_t.get(n, epochs[n].t), epochs[n].kind == "image"
+
+    return sorted(range(len(epochs)), key=key)
+
+
+def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -> dict[str, str]:
+    """The three result files, as text (``frame_text``: image epoch index -> t text)."""
+    extra_cols = list(dict.fromkeys(k for e in epochs for k in e.extra))
+    rows, tum = [], []
+    for n in _sorted(epochs, {n: float(text) for n, text in frame_text.items()}):
+        e = epochs[n]
+        t_text = frame_text.get(n, fmt_float(e.t))
+        rows.append(_row(e, t_text, extra_cols))
+        if e.kind == "image" and e.status == "ok" and e.estimate is not None:
+            tum.append(_tum_line(t_text, np.asarray(e.estimate, float)) + "\n")
+    return {
+        "epochs.csv": csv_text([*EPOCH_COLUMNS, *extra_cols], rows),
+        "estimate.tum": "".join(tum),
+        "summary.json": json.dumps(summary, indent=2, allow_nan=False) + "\n",
+    }
+
+
+def summarize(dataset: Dataset, epochs: Sequence[Epoch], meta: dict | None = None) -> dict:
+    """The ``summary.json`` content: dataset, counts, rates, widths, scores, meta."""
+    return {
+        "dataset": dataset.name,
+        "n_frames": int(dataset.n_frames),
+        **score(dataset, list(epochs)).to_dict(),
+        "meta": _clean(to_builtin(meta or {})),
+    }
+
+
+def write_results(
+    out_dir: str | os.PathLike, dataset: Dataset, epochs: list[Epoch], meta: dict
+) -> dict:
+    """Write a result folder; return the summary dict.
+
+    Raises
+    ------
+    ResultError
+        If the epochs break the format (a frame without exactly one image
+        row, an image row off its frame time, NaN bounds, ...). Nothing is
+        written in that case.
+    """
+    frame_text = check_epochs(dataset, epochs)
+    summary = summarize(dataset, epochs, meta)
+    texts = _texts(epochs, frame_text, summary)
+    write_folder(out_dir, texts, RESULT_FILES, validate=read_results)
+    return summary
+
+
+# ----------------------------------------------------------------------------
+# Reading
+# ----------------------------------------------------------------------------
+
+
+def _parse_extra(text: str) -> Any:
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _optional_vec(table, k: int, cols: Sequence[str], what: str) -> np.ndarray | None:
+    texts = [table.columns[c][k] for c in cols]
+    if all(t == "" for t in texts):
+        return None
+    if any(t == "" for t in texts):
+        raise table.error(k, f"{what} columns are partly empty")
+    try:
+        v = np.array([float(t) for t in texts])
+    except ValueError:
+        raise table.error(k, f"{what} columns are not numbers") from None
+    if np.isnan(v).any():
+        raise table.error(k, f"{what} contains NaN")
+    return v
+
+
+def _epoch(table, k: int, extra_cols: list[str]) -> Epoch:
+    c = table.columns
+    kind, status = c["kind"][k], c["status"][k]
+    if kind not in KINDS or status not in STATUSES:
+        raise table.error(k, f"kind '{kind}' / status '{status}' not image|predict, ok|fault")
+    frame = table.int_at("frame", k, minimum=0) if c["frame"][k] != "" else None
+    if (frame is None) != (kind == "predict"):
+        raise table.error(k, "frame must be given on image rows and empty on predict rows")
+    lo = _optional_vec(table, k, BOUND_COLUMNS[0::2], "lower bound")
+    hi = _optional_vec(table, k, BOUND_COLUMNS[1::2], "upper bound")
+    est = _optional_vec(table, k, AXES, "estimate")
+    if status == "fault" and (lo is not None or hi is not None or est is not None):
+        raise table.error(k, "fault rows must have empty bound and estimate columns")
+    if (lo is None) != (hi is None):
+        raise table.error(k, "lower and upper bounds must both be given or both be empty")
+    return Epoch(
+        t=table.float_at("t", k),
+        frame=None if frame is None else int(frame),
+        kind=kind,
+        status=status,
+        n_landmarks=table.int_at("n_landmarks", k, minimum=0),
+        n_boxes=table.int_at("n_boxes", k, minimum=0),
+        lo=lo,
+        hi=hi,
+        estimate=est,
+        extra={col: _parse_extra(c[col][k]) for col in extra_cols if c[col][k] != ""},
+    )
+
+
+def read_results(out_dir: str | os.PathLike) -> list[Epoch]:
+    """Read ``epochs.csv`` of a result folder (strictly; extra columns -> ``extra``).
+
+    Raises
+    ------
+    ResultError
+        Naming the file, the line and the problem.
+    """
+    path = Path(out_dir) / "epochs.csv"
+    try:
+        table = read_csv_table(
+            path, EPOCH_COLUMNS, keep_extra=True,
+            required=("t", "kind", "status", "n_landmarks", "n_boxes"),
+        )  # fmt: skip
+        extra_cols = [c for c in table.columns if c not in EPOCH_COLUMNS]
+        epochs = [_epoch(table, k, extra_cols) for k in range(len(table.lines))]
+        bad = np.flatnonzero(np.diff([e.t for e in epochs]) < 0)
+        if bad.size:
+            raise table.error(int(bad[0]) + 1, "rows are not sorted by t")
+    except ResultError:
+        raise
+    except DatasetError as exc:
+        raise ResultError(str(exc)) from None
+    return epochs

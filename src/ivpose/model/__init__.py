@@ -1,0 +1,1 @@
+"""Measurement and pose model: camera, angles, bounds, epochs, measurements, flights."""

@@ -1,0 +1,1 @@
+"""Set computations: contractors, q-relaxed contractors, pavers and subpavings."""

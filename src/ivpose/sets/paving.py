@@ -1,0 +1,407 @@
+"""OuterSIVIA over batches of boxes, and the resulting subpaving.
+
+Algorithm 1 of the paper: contract, keep the boxes narrower than ε, bisect
+the others. The paver takes any :class:`~ivpose.sets.contractors.Contractor` and
+processes the work list breadth-first, one batch per bisection level, so
+that the compiled contractor runs on many boxes per call (the per-call
+overhead of Python is paid once per level, not once per box).
+
+Bisection rule: among the coordinates whose width exceeds their ε, split
+the one with the largest width/ε ratio at its midpoint (ε carries the
+units: metres for x, y, z, radians for angles, so the ratio is the number
+of ε-cells across the box). Unbounded coordinates cannot be split at a
+midpoint; while a box has an unbounded x or y, yaw is split instead, down
+to quarter turns, and a box that is still unbounded then is kept as is: the
+paving stays an outer approximation, only less informative.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from ivpose.sets.contractors import Contractor, CtcFrame, contract_frame_batch
+from ivpose.interval.fpu import ensure_round_to_nearest
+
+#: Default precision: 2 cm in x, y; z, roll, pitch not bisected; 0.5° in yaw.
+DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
+YAW = 5
+UNBOUNDED_YAW_SPLIT = np.pi / 2
+
+
+@dataclass
+class Subpaving:
+    """A union of boxes enclosing the feasible set.
+
+    Attributes
+    ----------
+    lo, hi : ndarray (n, dim)
+        The boxes; ``n == 0`` means the feasible set is empty.
+    n_contractions : int
+        Number of box contractions the paver performed.
+    truncated : bool
+        True when the box budget stopped bisection before ε was reached
+        (the result is still an outer approximation).
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    n_contractions: int = 0
+    truncated: bool = False
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_boxes(self) -> int:
+        return int(self.lo.shape[0])
+
+    @property
+    def is_empty(self) -> bool:
+        return self.n_boxes == 0
+
+    def hull(self) -> tuple[np.ndarray, np.ndarray]:
+        """Interval hull of the boxes (NaN arrays if empty)."""
+        if self.is_empty:
+            nan = np.full(self.lo.shape[1], np.nan)
+            return nan, nan.copy()
+        return self.lo.min(axis=0), self.hi.max(axis=0)
+
+    def contains(self, point: np.ndarray, angles: tuple[int, ...] = (3, 4, 5)) -> bool:
+        """Whether a point lies in some box of the paving.
+
+        Coordinates listed in ``angles`` follow the spec's rule: the angle
+        ``a`` is in ``[lo, hi]`` when ``a + 2kπ`` is, for some integer k.
+        """
+        p = np.broadcast_to(np.asarray(point, float), self.lo.shape).copy()
+        for k in angles:
+            if k < p.shape[1]:
+                # the representative of p[k] mod 2π closest above each box's lower bound
+                turns = np.ceil((self.lo[:, k] - p[:, k]) / (2 * np.pi))
+                p[:, k] = p[:, k] + np.where(np.isfinite(turns), turns, 0.0) * 2 * np.pi
+        return bool(np.any(np.all((self.lo <= p) & (p <= self.hi), axis=1)))
+
+    def projection(self, dims: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """2-D projection: (n, 2) lower and upper corners on ``dims`` (for plots)."""
+        i, j = dims
+        return self.lo[:, [i, j]], self.hi[:, [i, j]]
+
+    def components(self) -> list[np.ndarray]:
+        """Connected components (boxes that touch or overlap), as index arrays."""
+        n = self.n_boxes
+        parent = np.arange(n)
+
+        def find(a: int) -> int:
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for a in range(n):
+            touch = np.all((self.lo <= self.hi[a]) & (self.lo[a] <= self.hi), axis=1)
+            for b in np.nonzero(touch)[0]:
+                ra, rb = find(a), find(int(b))
+                if ra != rb:
+                    parent[rb] = ra
+        roots = np.array([find(a) for a in range(n)], dtype=int)
+        return [np.nonzero(roots == r)[0] for r in np.unique(roots)]
+
+
+def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Coordinate to bisect per row (-1: nothing left to bisect); rule of :func:`_split_dim`."""
+    return _split_dims(lo, hi, np.asarray(eps, float))
+
+
+def outer_sivia(
+    ctc: Contractor,
+    prior_lo: np.ndarray,
+    prior_hi: np.ndarray,
+    eps: np.ndarray | None = None,
+    max_boxes: int = 20000,
+) -> Subpaving:
+    """Outer subpaving of the feasible set of ``ctc`` inside the prior box.
+
+    Parameters
+    ----------
+    ctc : Contractor
+        Any contractor on (n, dim) batches.
+    prior_lo, prior_hi : ndarray (dim,)
+        Initial domain; may hold infinite bounds.
+    eps : ndarray (dim,), optional
+        Precision per coordinate (``inf``: never bisect). Default
+        :data:`DEFAULT_EPS`.
+    max_boxes : int
+        Budget of contracted boxes; beyond it the remaining boxes are kept
+        unsplit (still sound).
+    """
+    eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
+    ensure_round_to_nearest()
+    work_lo = np.array(prior_lo, float).reshape(1, -1)
+    work_hi = np.array(prior_hi, float).reshape(1, -1)
+    done_lo, done_hi = [], []
+    n_ctc = 0
+    truncated = False
+    while work_lo.shape[0]:
+        keep = ctc(work_lo, work_hi)
+        n_ctc += work_lo.shape[0]
+        work_lo, work_hi = work_lo[keep], work_hi[keep]
+        dim = _choose_split(work_lo, work_hi, eps)
+        final = dim < 0
+        if n_ctc + 2 * int((~final).sum()) > max_boxes:
+            final[:] = True
+            truncated = bool(np.any(dim >= 0))
+        done_lo.append(work_lo[final])
+        done_hi.append(work_hi[final])
+        work_lo, work_hi, dim = work_lo[~final], work_hi[~final], dim[~final]
+        if work_lo.shape[0] == 0:
+            break
+        rows = np.arange(work_lo.shape[0])
+        mid = 0.5 * (work_lo[rows, dim] + work_hi[rows, dim])
+        left_hi = work_hi.copy()
+        left_hi[rows, dim] = mid
+        right_lo = work_lo.copy()
+        right_lo[rows, dim] = mid
+        work_lo = np.concatenate([work_lo, right_lo])
+        work_hi = np.concatenate([left_hi, work_hi])
+    lo = np.concatenate(done_lo) if done_lo else np.empty((0, len(eps)))
+    hi = np.concatenate(done_hi) if done_hi else np.empty((0, len(eps)))
+    return Subpaving(lo, hi, n_contractions=n_ctc, truncated=truncated)
+
+
+# ---------------------------------------------------------------------------
+# Hull-directed paving: refine only the boxes that decide the hull
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _split_dim(lo, hi, eps):
+    """Coordinate to bisect, -1 if the box is final.
+
+    The coordinate with the largest width/ε ratio above 1. An unbounded box
+    (x or y infinite) is split in yaw only, down to quarter turns: the
+    line-of-sight contractor bounds x, y from the range, which yaw does not
+    change, so finer yaw splits of unbounded boxes would only multiply them.
+    """
+    best, best_ratio = -1, 1.0
+    unbounded = math.isinf(hi[0] - lo[0]) or math.isinf(hi[1] - lo[1])
+    for k in range(lo.shape[0]):
+        w = hi[k] - lo[k]
+        if math.isinf(eps[k]) or math.isinf(w):
+            continue
+        r = w / eps[k]
+        if r > best_ratio:
+            best, best_ratio = k, r
+    if unbounded:
+        w = hi[YAW] - lo[YAW]
+        if not math.isinf(w) and w > max(eps[YAW], UNBOUNDED_YAW_SPLIT):
+            return YAW
+        return -1
+    return best
+
+
+@njit(cache=True, error_model="numpy")
+def _depth(lo, hi, eps):
+    """Largest width/ε ratio of a box (small = deep in the bisection tree)."""
+    r = 0.0
+    for k in range(lo.shape[0]):
+        w = hi[k] - lo[k]
+        if not math.isinf(eps[k]):
+            r = max(r, w / eps[k])
+    return r
+
+
+@njit(cache=True, error_model="numpy")
+def _extreme_box(lo, hi, final, n, k, side, eps):
+    """Index of the box with the most extreme bound of coordinate k (side 0: lower).
+
+    Ties go to a final box if one attains the bound (the direction is then
+    settled: no box can extend the hull further), else to the smallest box,
+    so that refinement digs depth-first to a final box instead of refining a
+    whole face of the domain.
+    """
+    j = -1
+    for i in range(n):
+        if j < 0:
+            j = i
+            continue
+        a = lo[i, k] if side == 0 else -hi[i, k]
+        b = lo[j, k] if side == 0 else -hi[j, k]
+        if a < b:
+            j = i
+        elif a == b and not final[j]:
+            if final[i] or _depth(lo[i], hi[i], eps) < _depth(lo[j], hi[j], eps):
+                j = i
+    return j
+
+
+@njit(cache=True, error_model="numpy")
+def _split_dims(lo, hi, eps):
+    out = np.empty(lo.shape[0], dtype=np.int64)
+    for i in range(lo.shape[0]):
+        out[i] = _split_dim(lo[i], hi[i], eps)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _hull_paver_kernel(
+    prior_lo,
+    prior_hi,
+    eps,
+    max_boxes,
+    P,
+    AB,
+    RAY,
+    M,
+    t_rc,
+    rel_tol,
+    sweeps,
+    bearing,
+    attitude,
+    relax,
+):
+    """Refine, one box at a time, the box that is extreme in some hull direction.
+
+    Directions are the lower and upper bounds of every bisectable
+    coordinate. The box with the most extreme bound in a direction is
+    bisected and both halves contracted, until in every direction the
+    extreme box is final (narrower than ε). Boxes inside the hull are left
+    unsplit: the pool stays an outer subpaving of the feasible set (every
+    feasible point is in some box), and its hull is the one OuterSIVIA would
+    give at the same ε, at a fraction of the contractions.
+    """
+    dim = prior_lo.shape[0]
+    cap = max_boxes + 2
+    lo = np.empty((cap, dim))
+    hi = np.empty((cap, dim))
+    final = np.zeros(cap, dtype=np.bool_)
+    lo[0] = prior_lo
+    hi[0] = prior_hi
+    keep = contract_frame_batch(
+        lo[:1], hi[:1], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude
+    )
+    n_ctc = 1
+    if not keep[0]:
+        return lo[:0], hi[:0], n_ctc, False
+    n = 1
+    final[0] = _split_dim(lo[0], hi[0], eps) < 0
+    truncated = False
+    eps_dir = eps.copy()
+    while True:
+        progressed = False
+        for k in range(dim):
+            if math.isinf(eps[k]):
+                continue
+            for side in range(2):
+                j = _extreme_box(lo, hi, final, n, k, side, eps)
+                if j < 0 or final[j]:
+                    continue
+                # the direction is settled when the extreme box is narrower than ε
+                # in k and than relax·ε in the other coordinates
+                for q in range(dim):
+                    eps_dir[q] = eps[q] if q == k else eps[q] * relax
+                s = _split_dim(lo[j], hi[j], eps_dir)
+                if s < 0:
+                    continue
+                if n + 1 >= cap:
+                    truncated = True
+                    continue
+                mid = 0.5 * (lo[j, s] + hi[j, s])
+                # children: j keeps the lower half, n gets the upper half
+                lo[n] = lo[j]
+                hi[n] = hi[j]
+                hi[j, s] = mid
+                lo[n, s] = mid
+                ok = contract_frame_batch(
+                    lo[j : j + 1],
+                    hi[j : j + 1],
+                    P,
+                    AB,
+                    RAY,
+                    M,
+                    t_rc,
+                    rel_tol,
+                    sweeps,
+                    bearing,
+                    attitude,
+                )
+                ok2 = contract_frame_batch(
+                    lo[n : n + 1],
+                    hi[n : n + 1],
+                    P,
+                    AB,
+                    RAY,
+                    M,
+                    t_rc,
+                    rel_tol,
+                    sweeps,
+                    bearing,
+                    attitude,
+                )
+                n_ctc += 2
+                final[n] = ok2[0] and _split_dim(lo[n], hi[n], eps) < 0
+                if ok2[0]:
+                    n += 1
+                if ok[0]:
+                    final[j] = _split_dim(lo[j], hi[j], eps) < 0
+                else:
+                    # remove j: move the last box into its slot
+                    n -= 1
+                    if j != n:
+                        lo[j] = lo[n]
+                        hi[j] = hi[n]
+                        final[j] = final[n]
+                    if n == 0:
+                        return lo[:0], hi[:0], n_ctc, False
+                progressed = True
+        if not progressed:
+            break
+    return lo[:n].copy(), hi[:n].copy(), n_ctc, truncated
+
+
+def hull_paving(
+    ctc: CtcFrame,
+    prior_lo: np.ndarray,
+    prior_hi: np.ndarray,
+    eps: np.ndarray | None = None,
+    max_boxes: int = 20000,
+    relax: float = 1.0,
+) -> Subpaving:
+    """Outer subpaving refined only where it decides the hull (compiled fast path).
+
+    Same hull as :func:`outer_sivia` at the same ε (up to the order of the
+    splits), far fewer contractions; the boxes inside the hull are left
+    large. Use :func:`outer_sivia` when the shape of the paving matters (the
+    paper's Fig. 7), this one when only the hull is needed (the estimator).
+
+    ``relax > 1`` settles a hull direction as soon as its extreme box is
+    narrower than ε along that direction and than ``relax·ε`` across it:
+    fewer splits, a slightly wider hull, still an outer subpaving (measured
+    on the paper flight with relax = 2: 1.3x faster, widths x/y/yaw +3/+6/+7 %).
+    """
+    eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
+    if not relax >= 1.0:
+        raise ValueError(f"relax must be >= 1, got {relax!r}")
+    ensure_round_to_nearest()
+    d = ctc.data
+    if d.P.shape[0] == 0:
+        lo = np.array(prior_lo, float).reshape(1, -1)
+        hi = np.array(prior_hi, float).reshape(1, -1)
+        return Subpaving(lo, hi, n_contractions=0)
+    lo, hi, n_ctc, truncated = _hull_paver_kernel(
+        np.asarray(prior_lo, float),
+        np.asarray(prior_hi, float),
+        eps,
+        int(max_boxes),
+        d.P,
+        d.AB,
+        d.RAY,
+        d.M,
+        d.t_rc,
+        ctc.rel_tol,
+        ctc.max_sweeps,
+        ctc.use_bearing,
+        ctc.contract_attitude,
+        float(relax),
+    )
+    return Subpaving(lo, hi, n_contractions=int(n_ctc), truncated=bool(truncated))

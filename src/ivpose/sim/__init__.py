@@ -1,0 +1,1 @@
+"""Simulated flights and rendered camera frames."""

@@ -1,0 +1,1 @@
+"""From images to detections: square detector, guaranteed association, tracking."""

@@ -1,0 +1,202 @@
+"""The localization loop: soundness over flights, fault detection and restart."""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from ivpose.estimation.estimator import (
+    Estimator,
+    EstimatorConfig,
+    point_estimate,
+    predict_times,
+    recentre_yaw,
+    run_flight,
+)
+from ivpose.evaluation.score import angle_contained, score
+from ivpose.sim.simulate import simulate
+from ivpose.estimation.frame import prior_box, solve_frame
+
+CLEAN_SECONDS = 12.0
+
+
+@pytest.fixture(scope="module")
+def clean_flight():
+    return simulate("paper-clean", seed=3, duration=CLEAN_SECONDS)
+
+
+@pytest.fixture(scope="module")
+def clean_runs(clean_flight):
+    with_pred, _ = run_flight(clean_flight, EstimatorConfig())
+    without, _ = run_flight(clean_flight, EstimatorConfig(use_prediction=False, predict_rate=0))
+    return with_pred, without
+
+
+def _not_contained(ds, epochs):
+    bad = []
+    for e in epochs:
+        if e.status != "ok" or e.lo is None:
+            continue
+        truth = ds.truth_at(e.t)
+        inside = np.all((e.lo[:5] <= truth[:5]) & (truth[:5] <= e.hi[:5]))
+        inside &= bool(angle_contained(e.lo[5], e.hi[5], truth[5]))
+        if not inside:
+            bad.append((e.t, e.kind))
+    return bad
+
+
+def test_clean_flight_with_prediction_is_sound(clean_flight, clean_runs):
+    epochs, _ = clean_runs
+    kinds = {e.kind for e in epochs}
+    assert kinds == {"image", "predict"}
+    assert [e.status for e in epochs if e.kind == "image"].count("fault") == 0
+    assert _not_contained(clean_flight, epochs) == []
+    assert sum(e.kind == "image" for e in epochs) == clean_flight.n_frames
+
+
+def test_clean_flight_without_prediction_is_sound(clean_flight, clean_runs):
+    _, epochs = clean_runs
+    assert all(e.kind == "image" for e in epochs)
+    assert all(e.status == "ok" for e in epochs)
+    assert _not_contained(clean_flight, epochs) == []
+
+
+def test_prediction_does_not_widen_image_domains(clean_flight, clean_runs):
+    with_pred, without = clean_runs
+    w_pred = score(clean_flight, with_pred).mean_width
+    w_none = score(clean_flight, without).mean_width
+    for axis in ("x", "y", "yaw"):
+        assert w_pred[axis] <= w_none[axis] * (1 + 1e-9), axis
+
+
+@pytest.mark.parametrize("scenario", ["distorted", "sparse"])
+@pytest.mark.slow
+def test_other_clean_scenarios_are_sound(scenario):
+    ds = simulate(scenario, seed=1, duration=8.0)
+    epochs, stats = run_flight(ds, EstimatorConfig())
+    assert stats.n_faults == 0
+    assert _not_contained(ds, epochs) == []
+
+
+@pytest.mark.slow
+def test_paper_bursts_are_flagged_and_recovered():
+    ds = simulate("paper", seed=0, duration=26.0)
+    epochs, stats = run_flight(ds, EstimatorConfig())
+    image = {e.frame: e for e in epochs if e.kind == "image"}
+    frame_index = {int(f): i for i, f in enumerate(ds.frame_ids)}
+    bursts = [f for f in ds.extras["injected_faults"] if f["kind"] == "burst"]
+    assert bursts, "the paper scenario injects bursts around 16 s and 20 s"
+    lm_index = {int(k): j for j, k in enumerate(ds.landmark_ids)}
+    flagged = 0
+    for fault in bursts:
+        i = frame_index[fault["frame"]]
+        ids, uv = ds.detections[i]
+        z, roll, pitch = ds.sensor_prior(i)
+        lo, hi = prior_box(z, roll, pitch, ds.bounds.altitude, ds.bounds.attitude)
+        pts = ds.landmarks[[lm_index[int(k)] for k in ids]]
+        alone = solve_frame(ds.camera, pts, uv, lo, hi, ds.bounds)
+        if alone.is_empty:
+            # inconsistent even from the prior: the estimator must flag it
+            assert image[fault["frame"]].status == "fault", fault
+            flagged += 1
+    assert flagged >= 1
+    # recovery: the first frame after a fault that carries no injected fault is ok
+    bad_frames = {f["frame"] for f in ds.extras["injected_faults"]}
+    frames = list(ds.frame_ids)
+    for k, f in enumerate(frames[:-1]):
+        nxt = frames[k + 1]
+        if image[f].status == "fault" and nxt not in bad_frames:
+            assert image[nxt].status == "ok", (f, nxt)
+    # the domain is sound wherever no out-of-bound detection was used since the
+    # last restart (an undetected fault propagates through the prediction: the
+    # paper's "missed detection" case)
+    untainted, tainted = [], False
+    for e in (e for e in epochs if e.kind == "image"):
+        if e.status == "fault":
+            tainted = False
+            continue
+        tainted |= e.frame in bad_frames
+        if not tainted:
+            untainted.append(e)
+    assert len(untainted) > 0.3 * ds.n_frames
+    assert _not_contained(ds, untainted) == []
+    assert 0 < stats.n_faults < 0.2 * ds.n_frames
+
+
+def test_fault_restarts_from_prior():
+    ds = simulate("paper-clean", seed=5, duration=3.0)
+    ids, uv = ds.detections[5]
+    uv = uv.copy()
+    uv[0] += 80.0  # far outside the bound: inconsistent with the others
+    ds.detections[5] = (ids, uv)
+    est = Estimator(ds, EstimatorConfig(predict_rate=0))
+    statuses = [est.update(i).status for i in range(8)]
+    assert statuses[5] == "fault"
+    assert statuses[6] == "ok" and statuses[7] == "ok"
+
+
+def test_zero_detections_give_a_sound_unbounded_domain():
+    ds = simulate("paper-clean", seed=2, duration=2.0)
+    ds.detections[0] = (np.empty(0, int), np.empty((0, 2)))
+    est = Estimator(ds, EstimatorConfig(predict_rate=0))
+    e = est.update(0)
+    assert e.status == "ok"
+    assert math.isinf(e.hi[0]) and e.estimate is None
+    truth = ds.truth_at(e.t)
+    assert np.all((e.lo[:3] <= truth[:3]) & (truth[:3] <= e.hi[:3]))
+
+
+def test_recentre_yaw_keeps_the_angle():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        c = rng.uniform(-40, 40)
+        w = rng.uniform(0, 1)
+        lo = np.zeros(6)
+        hi = np.zeros(6)
+        lo[5], hi[5] = c - w, c + w
+        a = rng.uniform(c - w, c + w)
+        recentre_yaw(lo, hi)
+        assert -math.pi <= 0.5 * (lo[5] + hi[5]) < math.pi + 1e-12
+        assert angle_contained(lo[5], hi[5], a)
+
+
+def test_point_estimate_and_predict_times():
+    lo = np.array([0, 0, 0, 0, 0, 3.0])
+    hi = np.array([1, 1, 1, 0, 0, 3.5])
+    est = point_estimate(lo, hi)
+    assert est[0] == 0.5 and -math.pi <= est[5] < math.pi
+    assert point_estimate(np.full(6, -np.inf), np.full(6, np.inf)) is None
+    times = predict_times(0.1, 0.2, 50.0)
+    assert times and all(0.1 < t < 0.2 for t in times)
+    assert np.allclose(np.diff(times), 0.02)
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ValueError):
+        EstimatorConfig(fault_policy="ignore")
+    with pytest.raises(ValueError):
+        EstimatorConfig(predict_rate=-1)
+
+
+def test_memory_is_flat_in_the_number_of_epochs():
+    """The loop keeps a constant state: peak memory does not grow with epochs."""
+    ds = simulate("paper-clean", seed=4, duration=12.0)
+
+    def peak(n_frames: int) -> int:
+        est = Estimator(ds, EstimatorConfig())
+        tracemalloc.start()
+        n = 0
+        for e in est.run():
+            n += e.kind == "image"
+            if n >= n_frames:
+                break
+        _, top = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return top
+
+    peak(5)  # compile and warm caches first
+    short, long = peak(20), peak(80)
+    assert long < short * 1.5 + 200_000
