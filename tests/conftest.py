@@ -18,3 +18,13 @@ def _round_to_nearest():
     """
     ensure_round_to_nearest()
     yield
+
+
+def pytest_collectstart(collector):
+    """Collect (compile) every test module in round-to-nearest.
+
+    CPython folds constant expressions such as ``1 / 3`` when it compiles a
+    module; a module collected after another one imported codac would fold
+    them rounded upwards and compare ivpose's results with wrong constants.
+    """
+    ensure_round_to_nearest()
