@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 from ivpose.estimation.prediction import Predictor, _propagate_kernel, step
+from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 
 BOUNDS = np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005])  # paper: ±0.1 m/s, ±0.005 rad/s
 U_TYPICAL = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.2])  # 0.3 m/s forward, 0.2 rad/s yaw rate
@@ -192,11 +192,19 @@ def codac_comparison(horizon: float = 1.0) -> None:
     for dt in (0.02, 0.01):
         a = time.perf_counter()
         o_lo, o_hi = step(BOX_LO, BOX_HI, U_TYPICAL - BOUNDS, U_TYPICAL + BOUNDS, horizon, dt)
-        rows.append((f"ivpose.estimation.prediction.step, max_step {dt}", o_hi - o_lo, time.perf_counter() - a))
+        rows.append(
+            (
+                f"ivpose.estimation.prediction.step, max_step {dt}",
+                o_hi - o_lo,
+                time.perf_counter() - a,
+            )
+        )
         o_lo, o_hi = step(
             BOX_LO, BOX_HI, U_TYPICAL - BOUNDS, U_TYPICAL + BOUNDS, horizon, dt, tight=False
         )
-        rows.append((f"ivpose.estimation.prediction.step, naive, max_step {dt}", o_hi - o_lo, float("nan")))
+        rows.append(
+            (f"ivpose.estimation.prediction.step, naive, max_step {dt}", o_hi - o_lo, float("nan"))
+        )
     inner = _bang_bang_hull(BOX_LO, BOX_HI, horizon)
     rows.append(("bang-bang inner hull (RK4 samples)", inner, float("nan")))
     print("| method | " + " | ".join(NAMES) + " | time |")

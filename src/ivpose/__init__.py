@@ -81,7 +81,9 @@ def _numba_cache_dir() -> str:
     signature = hashlib.sha1(__version__.encode())
     for path in files:
         st = path.stat()
-        signature.update(f"{path.relative_to(here).as_posix()}:{st.st_size}:{st.st_mtime_ns};".encode())
+        signature.update(
+            f"{path.relative_to(here).as_posix()}:{st.st_size}:{st.st_mtime_ns};".encode()
+        )
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ivpose-numba"
     memo = base / "keys" / signature.hexdigest()[:16]
     try:

@@ -16,9 +16,9 @@ from ivpose.estimation.estimator import (
     recentre_yaw,
     run_flight,
 )
+from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.evaluation.score import angle_contained, score
 from ivpose.sim.simulate import simulate
-from ivpose.estimation.frame import prior_box, solve_frame
 
 CLEAN_SECONDS = 12.0
 

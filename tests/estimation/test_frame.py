@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.model.camera import R_FORWARD, Camera
 from ivpose.sets.contractors import CtcFrame, FrameData, monotone_radius
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving
-from ivpose.estimation.frame import prior_box, solve_frame
 
 TWO_PI = 2.0 * np.pi
 

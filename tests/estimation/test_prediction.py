@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 from ivpose.estimation.prediction import Predictor, _rot, step
+from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 
 PAPER_BOUNDS = np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005])
 PAPER_HALF_WIDTHS = np.array([0.25, 0.25, 0.001, 0.002, 0.002, math.radians(5.0)])

@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ivpose.evaluation import report
 from ivpose.cli import app
-from ivpose.io.dataset import load_dataset
+from ivpose.evaluation import report
 from ivpose.evaluation.experiment import (
     FIGURES,
     METHODS,
@@ -28,8 +27,9 @@ from ivpose.evaluation.experiment import (
     run_name,
     run_paper_experiment,
 )
-from ivpose.io.results import read_results
 from ivpose.evaluation.score import score
+from ivpose.io.dataset import load_dataset
+from ivpose.io.results import read_results
 from ivpose.sim.simulate import ALTITUDE_BOUNDS, simulate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -34,15 +34,15 @@ from scipy.spatial.transform import Rotation
 pytest.importorskip("codac")
 
 from ivpose.bench.frame import local_prior, paper_frame  # noqa: E402
-from ivpose.model.camera import Camera  # noqa: E402
-from ivpose.sets.contractors import CtcFrame, FrameData, undistort_pixel_box  # noqa: E402
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving, outer_sivia  # noqa: E402
+from ivpose.estimation.frame import solve_frame  # noqa: E402
 from ivpose.evaluation.reference import (  # noqa: E402
     coordinate_scales,
     normalized_image_boxes,
     solve_frame_codac,
 )
-from ivpose.estimation.frame import solve_frame  # noqa: E402
+from ivpose.model.camera import Camera  # noqa: E402
+from ivpose.sets.contractors import CtcFrame, FrameData, undistort_pixel_box  # noqa: E402
+from ivpose.sets.paving import DEFAULT_EPS, Subpaving, outer_sivia  # noqa: E402
 
 COORDS = (0, 1, 5)  # x, y, yaw: the bisected coordinates
 REL_TOL = 0.03

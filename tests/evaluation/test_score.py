@@ -9,11 +9,11 @@ import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
-from ivpose.model.camera import Camera
 from ivpose.cli import app
+from ivpose.evaluation.score import angle_contained, score, stats, wrap_pi
 from ivpose.io.dataset import Bounds, Dataset, write_dataset
 from ivpose.io.results import Epoch, write_results
-from ivpose.evaluation.score import angle_contained, score, stats, wrap_pi
+from ivpose.model.camera import Camera
 
 PI = np.pi
 

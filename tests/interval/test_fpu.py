@@ -37,8 +37,8 @@ def test_foreign_rounding_context_restores_mode():
 def test_solver_entry_point_resets_mode():
     from types import SimpleNamespace
 
-    from ivpose.model.camera import Camera
     from ivpose.estimation.frame import prior_box, solve_frame
+    from ivpose.model.camera import Camera
 
     cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5)
     pts = np.array([[4.0, -1.0, 0.5], [4.5, 0.8, 1.2], [5.0, 0.0, 0.2], [3.5, 1.2, 1.4]])

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ivpose.model.camera import euler_zyx_to_matrix
 from ivpose.io.dataset import Dataset
 from ivpose.io.results import Epoch, ResultError, read_results, write_results
+from ivpose.model.camera import euler_zyx_to_matrix
 from ivpose.sim.simulate import simulate
 
 SPEC_HEADER = (

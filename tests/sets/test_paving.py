@@ -232,10 +232,10 @@ def test_contains_uses_the_angle_rule() -> None:
 
 def test_relaxed_hull_paving_is_sound_and_not_tighter() -> None:
     """relax > 1 settles directions earlier: a hull that still contains the exact one."""
+    from ivpose.estimation.frame import prior_box
     from ivpose.model.camera import Camera
     from ivpose.sets.contractors import CtcFrame, FrameData
     from ivpose.sets.paving import hull_paving
-    from ivpose.estimation.frame import prior_box
 
     cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
     pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])

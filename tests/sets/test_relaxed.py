@@ -27,12 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from ivpose.estimation.estimator import EstimatorConfig, run_flight
+from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.evaluation.score import score
+from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.io.results import read_results, write_results
 from ivpose.model.camera import euler_zyx_to_matrix
 from ivpose.sets.contractors import FrameData
-from ivpose.estimation.estimator import EstimatorConfig, run_flight
-from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving, outer_sivia
-from ivpose.io.results import read_results, write_results
 from ivpose.sets.relaxed import (
     CtcQFrame,
     contract_detection,
@@ -44,9 +46,7 @@ from ivpose.sets.relaxed import (
     solve_robust_data,
     subset,
 )
-from ivpose.evaluation.score import score
 from ivpose.sim.simulate import PAPER_CAMERA, paper_bounds, simulate
-from ivpose.estimation.frame import prior_box, solve_frame
 
 #: Coarse precision for the many-frame tests (soundness does not depend on ε).
 COARSE_EPS = np.array([0.08, 0.08, np.inf, np.inf, np.inf, np.deg2rad(2.0)])
@@ -268,7 +268,12 @@ def test_qrelaxed_paving_hull_agrees_with_codac() -> None:
     bisected coordinate (measured: within 0.6 ε).
     """
     codac = pytest.importorskip("codac")
-    from ivpose.evaluation.reference import CodacFrameContractor, _from_scaled, _to_scaled, coordinate_scales
+    from ivpose.evaluation.reference import (
+        CodacFrameContractor,
+        _from_scaled,
+        _to_scaled,
+        coordinate_scales,
+    )
 
     eps = np.array([0.04, 0.04, np.inf, np.inf, np.inf, np.deg2rad(1.0)])
     rng = np.random.default_rng(11)

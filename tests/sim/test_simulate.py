@@ -11,9 +11,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
-from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 from ivpose.cli import app
 from ivpose.io.dataset import Dataset, load_dataset
+from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 from ivpose.sim.simulate import (
     ALTITUDE_BOUNDS,
     SCENARIOS,

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ivpose.model.camera import Camera
+from ivpose.estimation.frame import prior_box
 from ivpose.io.dataset import Bounds
+from ivpose.model.camera import Camera
 from ivpose.sim.render import Renderer, Scene
 from ivpose.sim.simulate import (
     DISTORTED_CAMERA,
@@ -14,7 +15,6 @@ from ivpose.sim.simulate import (
     PAPER_LANDMARKS,
     simulate_with_truth,
 )
-from ivpose.estimation.frame import prior_box
 from ivpose.vision.squares import (
     BEHIND,
     BOUNDED,

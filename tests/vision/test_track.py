@@ -10,11 +10,11 @@ import pytest
 from typer.testing import CliRunner
 
 from ivpose.cli import app
-from ivpose.io.dataset import load_dataset, write_dataset
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
-from ivpose.sim.render import image_name, write_flight_images
-from ivpose.io.results import read_results
 from ivpose.evaluation.score import contains
+from ivpose.io.dataset import load_dataset, write_dataset
+from ivpose.io.results import read_results
+from ivpose.sim.render import image_name, write_flight_images
 from ivpose.sim.simulate import simulate
 from ivpose.vision.track import (
     TrackError,

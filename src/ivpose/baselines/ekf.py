@@ -74,9 +74,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
-from ivpose.model.camera import Camera
 from ivpose.io.dataset import Bounds, Dataset, wrap_angle
 from ivpose.io.results import Epoch
+from ivpose.model.camera import Camera
 
 #: Chi-square 99 % quantile with 2 degrees of freedom.
 CHI2_2DOF_99 = 9.21
@@ -423,19 +423,6 @@ class EKF:
                 var.append(cfg.sigma_attitude**2)
         if rows:
             self.update(np.array(ys), np.eye(6)[rows], np.diag(var))
-
-    def landmark_innovation(
-        self, point_w: np.ndarray, uv: np.ndarray, x: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Innovation, Jacobian and covariance of one detection at ``x`` (default the state).
-
-        ``None`` when the landmark is behind the camera.
-        """
-        x = self.x if x is None else x
-        pred, J, J_point, depth = reprojection_jacobian(self.camera, x, point_w)
-        if depth[0] <= 1e-6 or not np.all(np.isfinite(pred)):
-            return None
-        return np.asarray(uv, float) - pred[0], J[0], self._pixel_covariance(J_point)[0]
 
     def _pixel_covariance(self, J_point: np.ndarray) -> np.ndarray:
         """``(n, 2, 2)`` pixel covariances: pixel noise plus the landmark error mapped to pixels."""

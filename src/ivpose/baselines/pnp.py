@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ivpose.model.camera import Camera, matrix_to_euler_zyx
 from ivpose.io.dataset import Dataset
 from ivpose.io.results import Epoch
+from ivpose.model.camera import Camera, matrix_to_euler_zyx
 
 #: Fewest detections a frame needs to be solved.
 MIN_POINTS = 4

@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
+from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import CtcFrame, FrameData
 from ivpose.sets.paving import DEFAULT_EPS, outer_sivia
 from ivpose.sim.simulate import PAPER_CAMERA, PAPER_LANDMARKS, paper_bounds
-from ivpose.estimation.frame import prior_box, solve_frame
 
 #: Half-size of the x, y box codac starts from in place of the unbounded paper prior, m.
 FULL_PRIOR_XY = 10.0

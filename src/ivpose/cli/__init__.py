@@ -73,9 +73,9 @@ def score_command(
     """Score a result folder against the dataset's ground truth."""
     from rich.console import Console
 
+    from ivpose.evaluation.score import score
     from ivpose.io.dataset import load_dataset
     from ivpose.io.results import check_epochs, read_results
-    from ivpose.evaluation.score import score
 
     try:
         ds = load_dataset(dataset)
@@ -133,8 +133,8 @@ def run_command(
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ivpose.io.dataset import load_dataset
     from ivpose.estimation.estimator import EstimatorConfig, run_flight
+    from ivpose.io.dataset import load_dataset
     from ivpose.io.results import write_results
 
     console = Console()

@@ -36,13 +36,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ivpose.sets.contractors import FrameData
-from ivpose.io.dataset import Dataset
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving
-from ivpose.estimation.prediction import Predictor
-from ivpose.io.results import Epoch
-from ivpose.sets.relaxed import RELAXED_EPS_FACTOR, RobustResult, solve_frame_relaxed, solve_robust_data
 from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.estimation.prediction import Predictor
+from ivpose.io.dataset import Dataset
+from ivpose.io.results import Epoch
+from ivpose.sets.contractors import FrameData
+from ivpose.sets.paving import DEFAULT_EPS, Subpaving
+from ivpose.sets.relaxed import (
+    RELAXED_EPS_FACTOR,
+    RobustResult,
+    solve_frame_relaxed,
+    solve_robust_data,
+)
 
 YAW = 5
 TWO_PI = 2.0 * math.pi

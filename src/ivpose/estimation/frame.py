@@ -6,9 +6,9 @@ from typing import Protocol
 
 import numpy as np
 
+from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import CtcFrame, FrameData
-from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
 
 

@@ -40,9 +40,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ivpose.evaluation.score import Score, _clean, score, wrap_pi
 from ivpose.io.dataset import Dataset, load_dataset, to_builtin, write_dataset
 from ivpose.io.results import Epoch, read_results, write_results
-from ivpose.evaluation.score import Score, _clean, score, wrap_pi
 from ivpose.sim.simulate import ALTITUDE_BOUNDS, simulate
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -55,9 +55,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ivpose.evaluation.score import _clean, contains, score
 from ivpose.io.dataset import Dataset, load_dataset, write_dataset
 from ivpose.io.results import Epoch, read_results, write_results
-from ivpose.evaluation.score import _clean, contains, score
 from ivpose.sim.simulate import simulate
 
 if TYPE_CHECKING:  # pragma: no cover

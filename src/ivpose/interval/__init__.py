@@ -37,7 +37,6 @@ from ivpose.interval.scalar import (
     tan_rev,
 )
 
-
 __all__ = [
     "Interval",
     "IntervalArray",

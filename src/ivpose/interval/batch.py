@@ -173,12 +173,6 @@ class IntervalArray:
         """All-entire array of the given shape."""
         return cls(np.full(shape, -math.inf), np.full(shape, math.inf), _trusted=True)
 
-    @classmethod
-    def from_intervals(cls, items) -> IntervalArray:
-        """1-D array from a sequence of :class:`~ivpose.interval.Interval`."""
-        items = list(items)
-        return cls(np.array([i.lo for i in items]), np.array([i.hi for i in items]))
-
     # --- plumbing ------------------------------------------------------------------
 
     @property
@@ -194,13 +188,6 @@ class IntervalArray:
 
     def __getitem__(self, idx) -> IntervalArray:
         return IntervalArray(self.lo[idx], self.hi[idx])
-
-    def to_intervals(self) -> list:
-        """Flat list of scalar :class:`~ivpose.interval.Interval`."""
-        return [
-            Interval._raw(float(a), float(b))
-            for a, b in zip(self.lo.ravel(), self.hi.ravel(), strict=True)
-        ]
 
     def _unary(self, op: str) -> IntervalArray:
         guard_rounding_mode()

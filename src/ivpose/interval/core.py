@@ -247,20 +247,6 @@ def sqrt(al, ah):
 
 
 @njit(cache=True, error_model="numpy")
-def _pown_pos(x: float, n: int, up: bool) -> float:
-    """x**n for x >= 0, n >= 1, rounded in the given direction (repeated squaring)."""
-    result = 1.0
-    base = x
-    while n > 0:
-        if n & 1:
-            result = mul_up(result, base) if up else mul_down(result, base)
-        n >>= 1
-        if n:
-            base = mul_up(base, base) if up else mul_down(base, base)
-    return result
-
-
-@njit(cache=True, error_model="numpy")
 def _pow_b(x: float, n: int, up: bool) -> float:
     """Directed bound of ``x**n`` for a bound ``x`` (any sign, 0, +-inf), n != 0.
 
@@ -424,18 +410,6 @@ def _tol(al: float, ah: float) -> float:
     (1 + |x|)`` is about four times that.
     """
     return 1e-15 * (1.0 + max(abs(al), abs(ah)))
-
-
-@njit(cache=True, error_model="numpy")
-def _contains_point(al, ah, phase: float, tol: float) -> bool:
-    """Whether [al, ah] may contain a point ``phase + 2k*pi`` (conservative)."""
-    k = math.ceil((al - tol - phase) / TWO_PI_LO) - 1.0
-    for _ in range(3):
-        c = phase + k * TWO_PI_LO
-        if c >= al - tol:
-            return c <= ah + tol
-        k += 1.0
-    return True
 
 
 @njit(cache=True, error_model="numpy")
@@ -773,13 +747,6 @@ def _shift(k: float):
     if k > 0.0:
         return mul_down(k, TWO_PI_LO), mul_up(k, TWO_PI_HI)
     return mul_down(k, TWO_PI_HI), mul_up(k, TWO_PI_LO)
-
-
-@njit(cache=True, error_model="numpy")
-def _shifted(pl: float, ph: float, k: float, tol: float):
-    """Outward enclosure of ``[pl, ph] + 2k*pi``, inflated by ``tol``."""
-    s_lo, s_hi = _shift(k)
-    return add_down(pl, s_lo) - tol, add_up(ph, s_hi) + tol
 
 
 @njit(cache=True, error_model="numpy")

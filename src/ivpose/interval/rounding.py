@@ -139,17 +139,6 @@ def sub_up(a: float, b: float) -> float:
     return add_up(a, -b)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _mul_err_sign(a: float, b: float, p: float) -> float:
-    """A number with the sign of ``a*b - p`` (exact product minus rounded one)."""
-    if abs(p) < _TINY_PRODUCT:
-        # scale the smaller factor so that the residual cannot underflow
-        if abs(a) <= abs(b):
-            return fma(a * _SCALE_UP, b, -(p * _SCALE_UP))
-        return fma(a, b * _SCALE_UP, -(p * _SCALE_UP))
-    return fma(a, b, -p)
-
-
 @njit(cache=True, error_model="numpy")
 def two_prod(a: float, b: float):
     """Error-free product: ``(p, e)`` with ``p = fl(a*b)`` and ``a*b = p + e``

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ivpose.evaluation.score import AXES, _clean, score
 from ivpose.io.dataset import (
     Dataset,
     DatasetError,
@@ -29,7 +30,6 @@ from ivpose.io.dataset import (
     to_builtin,
     write_folder,
 )
-from ivpose.evaluation.score import AXES, _clean, score
 
 BOUND_COLUMNS = tuple(f"{ax}_{side}" for ax in AXES for side in ("lo", "hi"))
 EPOCH_COLUMNS = ("t", "frame", "kind", "status", "n_landmarks", "n_boxes", *BOUND_COLUMNS, *AXES)

@@ -41,7 +41,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ivpose.model.camera import Camera
 from ivpose.interval.core import (
     add,
     cos,
@@ -58,6 +57,7 @@ from ivpose.interval.core import (
     sub,
 )
 from ivpose.interval.rounding import add_down, add_up, div_down, div_up, sub_down, sub_up
+from ivpose.model.camera import Camera
 
 INF = math.inf
 X, Y, Z, ROLL, PITCH, YAW = range(6)

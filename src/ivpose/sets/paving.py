@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from ivpose.sets.contractors import Contractor, CtcFrame, contract_frame_batch
 from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.sets.contractors import Contractor, CtcFrame, contract_frame_batch
 
 #: Default precision: 2 cm in x, y; z, roll, pitch not bisected; 0.5° in yaw.
 DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])

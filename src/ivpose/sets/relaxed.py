@@ -69,6 +69,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from ivpose.estimation.frame import ErrorBounds
+from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import (
     Contractor,
@@ -80,9 +82,7 @@ from ivpose.sets.contractors import (
     hc4_detection,
     new_scratch,
 )
-from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
-from ivpose.estimation.frame import ErrorBounds
 
 INF = math.inf
 POSE_DIM = 6

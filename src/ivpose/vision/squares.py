@@ -86,10 +86,10 @@ import cv2
 import numpy as np
 from numba import njit
 
-from ivpose.model.camera import Camera
-from ivpose.sets.contractors import distortion_terms
 from ivpose.interval.core import add, cos, div, mul, scale, sin, sub
 from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.model.camera import Camera
+from ivpose.sets.contractors import distortion_terms
 from ivpose.sim.render import normalized_to_pixels, pixels_to_normalized
 
 # ----------------------------------------------------------------------------

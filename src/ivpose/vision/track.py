@@ -38,11 +38,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ivpose.io.dataset import DETECTIONS, Dataset, DatasetError, csv_text, fmt_float, load_dataset
 from ivpose.estimation.estimator import TWO_PI, YAW, Estimator, EstimatorConfig, recentre_yaw
-from ivpose.sim.render import INDEX_HEADER, INDEX_NAME, true_landmarks
-from ivpose.io.results import Epoch
 from ivpose.estimation.frame import prior_box
+from ivpose.io.dataset import DETECTIONS, Dataset, DatasetError, csv_text, fmt_float, load_dataset
+from ivpose.io.results import Epoch
+from ivpose.sim.render import INDEX_HEADER, INDEX_NAME, true_landmarks
 from ivpose.vision.squares import AssociationConfig, DetectorConfig, associate, detect_squares
 
 
