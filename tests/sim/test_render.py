@@ -11,16 +11,9 @@ from typer.testing import CliRunner
 
 from ivpose.cli import app
 from ivpose.io.dataset import load_dataset
-from ivpose.sim.render import (
-    INDEX_HEADER,
-    RenderConfig,
-    Renderer,
-    Scene,
-    normalized_to_pixels,
-    pixels_to_normalized,
-    true_landmarks,
-    write_flight_images,
-)
+from ivpose.io.images import INDEX_HEADER
+from ivpose.model.camera import normalized_to_pixels, pixels_to_normalized
+from ivpose.sim.render import RenderConfig, Renderer, Scene, true_landmarks, write_flight_images
 from ivpose.sim.simulate import DISTORTED_CAMERA, PAPER_CAMERA, PAPER_LANDMARKS, simulate
 
 POSE0 = np.array([0.0, 0.0, 0.15, 0.0, 0.0, 0.0])

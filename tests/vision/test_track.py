@@ -12,19 +12,13 @@ from typer.testing import CliRunner
 from ivpose.cli import app
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
 from ivpose.evaluation.score import contains
+from ivpose.evaluation.tracking import detection_errors, error_quantiles, fig_detector_error
 from ivpose.io.dataset import load_dataset, write_dataset
+from ivpose.io.images import ImageError, image_name, load_image, read_index
 from ivpose.io.results import read_results
-from ivpose.sim.render import image_name, write_flight_images
+from ivpose.sim.render import write_flight_images
 from ivpose.sim.simulate import simulate
-from ivpose.vision.track import (
-    TrackError,
-    error_quantiles,
-    fig_detector_error,
-    load_image,
-    read_index,
-    track,
-    tracking_errors,
-)
+from ivpose.vision.track import track
 
 DURATION = 6.0
 
@@ -48,7 +42,7 @@ def _copy(flight, tmp_path):
 
 def test_association_is_never_wrong(flight) -> None:
     _, result = flight
-    errors = tracking_errors(result)
+    errors = detection_errors(result.dataset)
     q = error_quantiles(errors, 4.5)
     s = result.summary()
     assert q["wrong"] == 0
@@ -99,7 +93,7 @@ def test_prior_only_association_on_rendered_frames(flight, tmp_path) -> None:
         estimator=EstimatorConfig(use_prediction=False, predict_rate=0.0),
         write=False,
     )
-    q = error_quantiles(tracking_errors(result), 4.5)
+    q = error_quantiles(detection_errors(result.dataset), 4.5)
     assert q["wrong"] == 0
     assert all(r.from_prior and r.method in ("search", "none") for r in result.records)
     assert result.summary()["assigned"] >= 4 * result.summary()["frames"]
@@ -117,7 +111,7 @@ def test_cli_track_and_figure(flight, tmp_path) -> None:
     assert (ds_dir / "detections.csv").read_text() == (
         flight[0] / "ds" / "detections.csv"
     ).read_text()
-    assert fig_detector_error(tmp_path / "again.png", flight[1]) is not None
+    assert fig_detector_error(tmp_path / "again.png", flight[1].dataset) is not None
 
 
 def test_black_frame_and_frame_without_squares(flight, tmp_path) -> None:
@@ -130,7 +124,7 @@ def test_black_frame_and_frame_without_squares(flight, tmp_path) -> None:
     ds = load_dataset(ds_dir)
     assert len(ds.detections[3][0]) == 0 and len(ds.detections[4][0]) == 0
     assert result.summary()["faults"] == 0
-    assert error_quantiles(tracking_errors(result), 4.5)["wrong"] == 0
+    assert error_quantiles(detection_errors(result.dataset), 4.5)["wrong"] == 0
 
 
 @pytest.mark.parametrize("damage", ["corrupt", "missing", "empty", "size"])
@@ -146,7 +140,7 @@ def test_bad_image_is_a_clear_error_and_writes_nothing(flight, tmp_path, damage)
         cv2.imwrite(str(path), np.zeros((240, 320), np.uint8))
     else:
         path.write_bytes(b"")
-    with pytest.raises(TrackError, match="000002.png"):
+    with pytest.raises(ImageError, match="000002.png"):
         track(ds_dir / "images", ds_dir)
     assert (ds_dir / "detections.csv").read_text() == before
     res = CliRunner().invoke(app, ["track", str(ds_dir / "images"), "--dataset", str(ds_dir)])
@@ -157,7 +151,7 @@ def test_bad_image_is_a_clear_error_and_writes_nothing(flight, tmp_path, damage)
     assert result.records[2].bad_image and result.records[2].n_squares == 0
     assert result.summary()["bad_images"] == 1
     if damage != "size":
-        with pytest.raises(TrackError, match="cannot decode|not found"):
+        with pytest.raises(ImageError, match="cannot decode|not found"):
             load_image(path)
 
 
@@ -165,23 +159,23 @@ def test_index_errors(flight, tmp_path) -> None:
     ds_dir = _copy(flight, tmp_path)
     index = ds_dir / "images" / "index.csv"
     text = index.read_text()
-    with pytest.raises(TrackError, match="index not found"):
+    with pytest.raises(ImageError, match="index not found"):
         read_index(tmp_path)
     index.write_text("frame,time,file\n0,0.000,000000.png\n")
-    with pytest.raises(TrackError, match="header"):
+    with pytest.raises(ImageError, match="header"):
         read_index(index)
     index.write_text(text + "999,99.0,000999.png\n")
-    with pytest.raises(TrackError, match="frame 999 is not in frames.csv"):
+    with pytest.raises(ImageError, match="frame 999 is not in frames.csv"):
         track(ds_dir / "images", ds_dir)
     lines = text.splitlines()
     index.write_text("\n".join(lines[:1] + lines[2:]) + "\n")
-    with pytest.raises(TrackError, match="no image for frame 0"):
+    with pytest.raises(ImageError, match="no image for frame 0"):
         track(ds_dir / "images", ds_dir)
     index.write_text(text.replace("1,0.141,", "1,0.2,"))
-    with pytest.raises(TrackError, match="frames.csv has t=0.141"):
+    with pytest.raises(ImageError, match="frames.csv has t=0.141"):
         track(ds_dir / "images", ds_dir)
     index.write_text(text + lines[1] + "\n")
-    with pytest.raises(TrackError, match="duplicate frame 0"):
+    with pytest.raises(ImageError, match="duplicate frame 0"):
         read_index(index)
 
 
@@ -191,7 +185,7 @@ def test_distorted_flight_end_to_end(tmp_path) -> None:
     write_dataset(ds, tmp_path / "ds")
     write_flight_images(ds, tmp_path / "ds" / "images", seed=12)
     result = track(tmp_path / "ds" / "images", tmp_path / "ds")
-    q = error_quantiles(tracking_errors(result), 4.5)
+    q = error_quantiles(detection_errors(result.dataset), 4.5)
     assert q["wrong"] == 0 and q["within_bound"] == 1.0 and q["q90"] < 1.5
     s = result.summary()
     assert s["faults"] == 0 and s["assigned"] >= 8 * s["frames"]

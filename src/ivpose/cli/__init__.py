@@ -357,8 +357,9 @@ def track_command(
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from ivpose.evaluation.tracking import detection_errors, error_quantiles, fig_detector_error
     from ivpose.io.dataset import load_dataset
-    from ivpose.vision.track import error_quantiles, fig_detector_error, track, tracking_errors
+    from ivpose.vision.track import track
 
     console = Console()
     try:
@@ -378,7 +379,7 @@ def track_command(
                 frames, dataset, skip_bad_images=skip_bad_images,
                 on_frame=lambda rec: bar.advance(task),
             )  # fmt: skip
-        except ValueError as exc:  # DatasetError, TrackError
+        except ValueError as exc:  # DatasetError, ImageError
             _fail(exc)
     s = result.summary()
     methods = ", ".join(f"{k} {v}" for k, v in sorted(s["methods"].items()))
@@ -393,7 +394,7 @@ def track_command(
         f"{1e3 * s['time_update_per_frame']:.1f} ms (vision share {100 * s['vision_share']:.0f} %,"
         f" {s['real_time_factor_total']:.2f}x real time)",
     ]
-    errors = tracking_errors(result)
+    errors = detection_errors(result.dataset)
     if errors is not None and len(errors["du"]):
         q = error_quantiles(errors, result.dataset.bounds.pixel)
         lines.append(
@@ -402,7 +403,7 @@ def track_command(
             f"{result.dataset.bounds.pixel:g} px; {q['wrong']} wrong associations"
         )
     if fig is not None:
-        path = fig_detector_error(fig, result)
+        path = fig_detector_error(fig, result.dataset)
         lines.append(f"wrote {path}" if path else "no ground truth: no figure")
     for line in lines:
         console.print(line, markup=False, highlight=False)

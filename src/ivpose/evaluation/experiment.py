@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ivpose.evaluation.score import Score, _clean, score, wrap_pi
+from ivpose.evaluation.score import Score, _clean, score
 from ivpose.io.dataset import Dataset, load_dataset, to_builtin, write_dataset
 from ivpose.io.results import Epoch, read_results, write_results
 from ivpose.sim.simulate import ALTITUDE_BOUNDS, simulate
@@ -758,54 +758,3 @@ def _paving_t0(ds: Dataset, config: EstimatorConfig):
         ds.camera, pts, uv, lo, hi, ds.bounds, eps=config.eps, max_boxes=config.max_boxes,
         mode="full",
     )  # fmt: skip
-
-
-def pose_error(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, np.ndarray]:
-    """Image-epoch bounds and midpoint relative to ground truth (Fig. 8).
-
-    Returns
-    -------
-    dict
-        ``t`` and, for ``x``, ``y`` (cm) and ``yaw`` (deg), arrays ``lo``,
-        ``hi``, ``mid`` of ``value - truth`` (NaN at faults and where a bound
-        is infinite). Yaw differences are wrapped at the midpoint.
-    """
-    ts, rows = [], []
-    for e in epochs:
-        if e.kind != "image":
-            continue
-        truth = ds.truth_at(e.t)
-        row = np.full((3, 3), np.nan)  # (lo, mid, hi) x (x, y, yaw)
-        if e.status == "ok" and e.lo is not None and truth is not None:
-            lo, hi = np.asarray(e.lo, float), np.asarray(e.hi, float)
-            with np.errstate(invalid="ignore"):
-                mid = 0.5 * (lo + hi)
-            for j, (ax, k) in enumerate(((0, 100.0), (1, 100.0))):
-                row[:, j] = k * (np.array([lo[ax], mid[ax], hi[ax]]) - truth[ax])
-            if np.isfinite(mid[5]):
-                d = float(wrap_pi(mid[5] - truth[5]))
-                row[:, 2] = np.degrees([d - (mid[5] - lo[5]), d, d + (hi[5] - mid[5])])
-        ts.append(e.t)
-        rows.append(row)
-    arr = np.array(rows).reshape(-1, 3, 3)
-    arr[~np.isfinite(arr)] = np.nan
-    out: dict[str, np.ndarray] = {"t": np.array(ts)}
-    for j, ax in enumerate(("x", "y", "yaw")):
-        out[ax] = {"lo": arr[:, 0, j], "mid": arr[:, 1, j], "hi": arr[:, 2, j]}
-    return out
-
-
-def horizontal_error(ds: Dataset, epochs: Sequence[Epoch]) -> tuple[np.ndarray, np.ndarray]:
-    """Times and 2-D errors (cm) of the point estimates at image epochs (NaN: none)."""
-    ts, errs = [], []
-    for e in epochs:
-        if e.kind != "image":
-            continue
-        truth = ds.truth_at(e.t)
-        err = math.nan
-        if e.status == "ok" and e.estimate is not None and truth is not None:
-            est = np.asarray(e.estimate, float)
-            err = 100.0 * float(np.hypot(*(est[:2] - truth[:2])))
-        ts.append(e.t)
-        errs.append(err)
-    return np.array(ts), np.array(errs)

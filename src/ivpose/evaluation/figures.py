@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PatchCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from ivpose.evaluation.score import horizontal_error, pose_error  # noqa: E402
 from ivpose.io.dataset import Dataset  # noqa: E402
 from ivpose.io.results import Epoch  # noqa: E402
 
@@ -129,8 +130,6 @@ def fig_subpaving(
 
 def fig_bounds(path: str | Path, ds: Dataset, epochs: Sequence[Epoch]) -> Path:
     """Fig. 8: x, y, yaw bounds and midpoint minus truth at image epochs (gaps at faults)."""
-    from ivpose.evaluation.experiment import pose_error
-
     pe = pose_error(ds, epochs)
     t = pe["t"]
     fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, constrained_layout=True)
@@ -208,8 +207,6 @@ def fig_faults(
 
 def fig_errors(path: str | Path, ds: Dataset, runs: Mapping[str, Sequence[Epoch]]) -> Path:
     """2-D horizontal error over time of each method (label -> epochs)."""
-    from ivpose.evaluation.experiment import horizontal_error
-
     fig, ax = plt.subplots(figsize=(9, 4.2), constrained_layout=True)
     for label, epochs in runs.items():
         t, err = horizontal_error(ds, epochs)

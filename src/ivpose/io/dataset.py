@@ -747,3 +747,20 @@ def write_dataset(ds: Dataset, path: str | os.PathLike) -> None:
         If the dataset does not satisfy the format; nothing is written then.
     """
     write_folder(path, _dataset_texts(ds), DATASET_FILES, validate=load_dataset)
+
+
+def write_detections(ds: Dataset, folder: str | os.PathLike) -> Path:
+    """Write ``ds.detections`` as ``folder/detections.csv`` atomically (temp file + rename)."""
+    folder = Path(folder)
+    rows = []
+    for fid, (lids, uv) in zip(ds.frame_ids, ds.detections, strict=True):
+        for lid, (u, v) in zip(lids, np.asarray(uv, float).reshape(-1, 2), strict=True):
+            rows.append([str(int(fid)), str(int(lid)), fmt_float(u), fmt_float(v)])
+    dest = folder / "detections.csv"
+    tmp = folder / f".detections.{uuid.uuid4().hex[:12]}.tmp"
+    try:
+        tmp.write_text(csv_text(DETECTIONS, rows), encoding="utf-8")
+        os.replace(tmp, dest)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return dest

@@ -147,3 +147,67 @@ class Camera:
         c_w = R_wr @ self.t_rc + pose[:3]
         R_cw = R_wc.T
         return R_cw, -R_cw @ c_w
+
+
+# ----------------------------------------------------------------------------
+# Pixels <-> normalized coordinates (measurement side: floating point, not guaranteed)
+# ----------------------------------------------------------------------------
+
+
+def undistort_normalized(
+    camera: Camera, ad: np.ndarray, bd: np.ndarray, iterations: int = 50
+) -> tuple[np.ndarray, np.ndarray]:
+    """Invert the Brown-Conrady distortion by Newton's method.
+
+    Parameters
+    ----------
+    camera : Camera
+    ad, bd : ndarray
+        Distorted normalized coordinates ``((u - cx) / fx, (v - cy) / fy)``.
+    iterations : int
+        Largest number of Newton steps (stops at a 1e-14 residual).
+
+    Returns
+    -------
+    a, b : ndarray
+        Undistorted normalized coordinates with ``distort(a, b) = (ad, bd)``
+        to about 1e-12 inside the model's monotone domain.
+    """
+    ad = np.asarray(ad, float)
+    bd = np.asarray(bd, float)
+    if not camera.has_distortion:
+        return ad.copy(), bd.copy()
+    k1, k2, p1, p2, k3 = camera.distortion
+    a, b = ad.copy(), bd.copy()
+    for _ in range(iterations):
+        r2 = a * a + b * b
+        rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+        fa, fb = camera.distort(a, b)
+        ra, rb = fa - ad, fb - bd
+        if np.all(np.abs(ra) <= 1e-14) and np.all(np.abs(rb) <= 1e-14):
+            break
+        j11 = rad + 2.0 * a * a * drad + 2.0 * p1 * b + 6.0 * p2 * a
+        j12 = 2.0 * a * b * drad + 2.0 * p1 * a + 2.0 * p2 * b
+        j21 = 2.0 * a * b * drad + 2.0 * p1 * a + 2.0 * p2 * b
+        j22 = rad + 2.0 * b * b * drad + 6.0 * p1 * b + 2.0 * p2 * a
+        det = j11 * j22 - j12 * j21
+        a = a - (j22 * ra - j12 * rb) / det
+        b = b - (-j21 * ra + j11 * rb) / det
+    return a, b
+
+
+def pixels_to_normalized(camera: Camera, uv: np.ndarray) -> np.ndarray:
+    """Undistorted normalized coordinates ``(n, 2)`` of pixels ``uv`` ``(n, 2)``."""
+    uv = np.atleast_2d(np.asarray(uv, float))
+    a, b = undistort_normalized(
+        camera, (uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy
+    )
+    return np.column_stack([a, b])
+
+
+def normalized_to_pixels(camera: Camera, ab: np.ndarray) -> np.ndarray:
+    """Pixels ``(n, 2)`` of undistorted normalized coordinates (distortion applied)."""
+    ab = np.atleast_2d(np.asarray(ab, float))
+    ad, bd = camera.distort(ab[:, 0], ab[:, 1])
+    return np.column_stack([camera.fx * ad + camera.cx, camera.fy * bd + camera.cy])

@@ -66,7 +66,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ivpose.model.camera import Camera, euler_zyx_to_matrix
+from ivpose.io.images import INDEX_HEADER, INDEX_NAME, image_name
+from ivpose.model.camera import (
+    Camera,
+    euler_zyx_to_matrix,
+    pixels_to_normalized,
+    undistort_normalized,
+)
 
 #: Room box ``x0, x1, y0, y1, z0, z1`` (m): floor at z = 0.
 ROOM = (-3.0, 9.0, -7.0, 5.0, 0.0, 3.2)
@@ -93,74 +99,6 @@ SUPERSAMPLE = 2
 #: Dilation of ``cv2.fillConvexPoly`` anti-aliased fill, in canvas pixels (measured).
 AA_DILATION = 0.72
 NEAR = 0.02
-INDEX_NAME = "index.csv"
-INDEX_HEADER = ("frame", "t", "file")
-
-
-# ----------------------------------------------------------------------------
-# Distortion helpers (measurement side: not guaranteed)
-# ----------------------------------------------------------------------------
-
-
-def undistort_normalized(
-    camera: Camera, ad: np.ndarray, bd: np.ndarray, iterations: int = 50
-) -> tuple[np.ndarray, np.ndarray]:
-    """Invert the Brown-Conrady distortion by Newton's method.
-
-    Parameters
-    ----------
-    camera : Camera
-    ad, bd : ndarray
-        Distorted normalized coordinates ``((u - cx) / fx, (v - cy) / fy)``.
-    iterations : int
-        Largest number of Newton steps (stops at a 1e-14 residual).
-
-    Returns
-    -------
-    a, b : ndarray
-        Undistorted normalized coordinates with ``distort(a, b) = (ad, bd)``
-        to about 1e-12 inside the model's monotone domain.
-    """
-    ad = np.asarray(ad, float)
-    bd = np.asarray(bd, float)
-    if not camera.has_distortion:
-        return ad.copy(), bd.copy()
-    k1, k2, p1, p2, k3 = camera.distortion
-    a, b = ad.copy(), bd.copy()
-    for _ in range(iterations):
-        r2 = a * a + b * b
-        rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-        fa, fb = camera.distort(a, b)
-        ra, rb = fa - ad, fb - bd
-        if np.all(np.abs(ra) <= 1e-14) and np.all(np.abs(rb) <= 1e-14):
-            break
-        j11 = rad + 2.0 * a * a * drad + 2.0 * p1 * b + 6.0 * p2 * a
-        j12 = 2.0 * a * b * drad + 2.0 * p1 * a + 2.0 * p2 * b
-        j21 = 2.0 * a * b * drad + 2.0 * p1 * a + 2.0 * p2 * b
-        j22 = rad + 2.0 * b * b * drad + 6.0 * p1 * b + 2.0 * p2 * a
-        det = j11 * j22 - j12 * j21
-        a = a - (j22 * ra - j12 * rb) / det
-        b = b - (-j21 * ra + j11 * rb) / det
-    return a, b
-
-
-def pixels_to_normalized(camera: Camera, uv: np.ndarray) -> np.ndarray:
-    """Undistorted normalized coordinates ``(n, 2)`` of pixels ``uv`` ``(n, 2)``."""
-    uv = np.atleast_2d(np.asarray(uv, float))
-    a, b = undistort_normalized(
-        camera, (uv[:, 0] - camera.cx) / camera.fx, (uv[:, 1] - camera.cy) / camera.fy
-    )
-    return np.column_stack([a, b])
-
-
-def normalized_to_pixels(camera: Camera, ab: np.ndarray) -> np.ndarray:
-    """Pixels ``(n, 2)`` of undistorted normalized coordinates (distortion applied)."""
-    ab = np.atleast_2d(np.asarray(ab, float))
-    ad, bd = camera.distort(ab[:, 0], ab[:, 1])
-    return np.column_stack([camera.fx * ad + camera.cx, camera.fy * bd + camera.cy])
-
-
 # ----------------------------------------------------------------------------
 # Scene
 # ----------------------------------------------------------------------------
@@ -756,11 +694,6 @@ def true_landmarks(ds) -> np.ndarray:
         if all(int(i) in by_id for i in ds.landmark_ids):
             return np.array([by_id[int(i)] for i in ds.landmark_ids], float)
     return np.asarray(ds.landmarks, float).copy()
-
-
-def image_name(frame: int) -> str:
-    """File name of a frame's image: ``000123.png``."""
-    return f"{int(frame):06d}.png"
 
 
 def write_flight_images(

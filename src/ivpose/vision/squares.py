@@ -88,9 +88,8 @@ from numba import njit
 
 from ivpose.interval.core import add, cos, div, mul, scale, sin, sub
 from ivpose.interval.fpu import ensure_round_to_nearest
-from ivpose.model.camera import Camera
+from ivpose.model.camera import Camera, normalized_to_pixels, pixels_to_normalized
 from ivpose.sets.contractors import distortion_terms
-from ivpose.sim.render import normalized_to_pixels, pixels_to_normalized
 
 # ----------------------------------------------------------------------------
 # Detector

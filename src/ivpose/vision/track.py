@@ -25,121 +25,25 @@ detections (its own predict epochs and all).
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import math
 import os
 import time
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ivpose.estimation.estimator import TWO_PI, YAW, Estimator, EstimatorConfig, recentre_yaw
 from ivpose.estimation.frame import prior_box
-from ivpose.io.dataset import DETECTIONS, Dataset, DatasetError, csv_text, fmt_float, load_dataset
+from ivpose.io.dataset import Dataset, load_dataset, write_detections
+from ivpose.io.images import INDEX_NAME, FrameImage, ImageError, load_image, read_index
 from ivpose.io.results import Epoch
-from ivpose.sim.render import INDEX_HEADER, INDEX_NAME, true_landmarks
 from ivpose.vision.squares import AssociationConfig, DetectorConfig, associate, detect_squares
-
-
-class TrackError(DatasetError):
-    """Bad frames folder or image; the message names the file and the problem."""
-
 
 # ----------------------------------------------------------------------------
 # Frames folder
 # ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FrameImage:
-    """One row of ``index.csv``."""
-
-    frame: int
-    t_text: str
-    path: Path
-    line: int
-
-
-def read_index(frames: str | os.PathLike) -> list[FrameImage]:
-    """Rows of a frames folder's ``index.csv`` (``FRAMES`` may also be the file itself).
-
-    Raises
-    ------
-    TrackError
-        Missing file, wrong header, bad or duplicate frame number, bad time.
-    """
-    path = Path(frames)
-    index = path / INDEX_NAME if path.is_dir() else path
-    if not index.is_file():
-        raise TrackError(f"{index}: frames index not found (expected {INDEX_NAME})")
-    folder = index.parent
-    rows: list[FrameImage] = []
-    seen: dict[int, int] = {}
-    with open(index, encoding="utf-8-sig", newline="") as fh:
-        lines = [(k, ln) for k, ln in enumerate(fh.read().splitlines(), 1) if ln.strip()]
-    lines = [(k, ln) for k, ln in lines if not ln.lstrip().startswith("#")]
-    if not lines:
-        raise TrackError(f"{index}: empty file (expected header {','.join(INDEX_HEADER)})")
-    k0, head = lines[0]
-    header = [h.strip() for h in next(csv.reader([head]))]
-    if header[: len(INDEX_HEADER)] != list(INDEX_HEADER):
-        raise TrackError(
-            f"{index} line {k0}: header is {','.join(header)!r}, "
-            f"expected {','.join(INDEX_HEADER)!r}"
-        )
-    for k, ln in lines[1:]:
-        cells = [c.strip() for c in next(csv.reader([ln]))]
-        if len(cells) < 3:
-            raise TrackError(f"{index} line {k}: expected 3 columns frame,t,file")
-        try:
-            frame = int(cells[0])
-        except ValueError:
-            raise TrackError(f"{index} line {k}: frame {cells[0]!r} is not an integer") from None
-        if frame < 0:
-            raise TrackError(f"{index} line {k}: frame {frame} is negative")
-        try:
-            t = float(cells[1])
-        except ValueError:
-            raise TrackError(f"{index} line {k}: t {cells[1]!r} is not a number") from None
-        if not math.isfinite(t):
-            raise TrackError(f"{index} line {k}: t {cells[1]!r} is not finite")
-        if frame in seen:
-            raise TrackError(
-                f"{index} line {k}: duplicate frame {frame} (first at line {seen[frame]})"
-            )
-        seen[frame] = k
-        rows.append(FrameImage(frame, cells[1], folder / cells[2], k))
-    return rows
-
-
-def load_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image as grey uint8.
-
-    Raises
-    ------
-    TrackError
-        When the file is missing, empty or cannot be decoded.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise TrackError(f"{path}: image not found")
-    data = np.fromfile(path, dtype=np.uint8)
-    image = None
-    if data.size:
-        level = cv2.utils.logging.getLogLevel()
-        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # our message suffices
-        try:
-            image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
-        finally:
-            cv2.utils.logging.setLogLevel(level)
-    if image is None or image.size == 0:
-        raise TrackError(f"{path}: cannot decode image (corrupt or not an image file)")
-    return image
 
 
 # ----------------------------------------------------------------------------
@@ -229,14 +133,14 @@ def _match_index(ds: Dataset, index: list[FrameImage], source: str) -> list[Fram
     known = {int(f) for f in ds.frame_ids}
     for row in index:
         if row.frame not in known:
-            raise TrackError(f"{source} line {row.line}: frame {row.frame} is not in frames.csv")
+            raise ImageError(f"{source} line {row.line}: frame {row.frame} is not in frames.csv")
     out = []
     for i, fid in enumerate(ds.frame_ids.tolist()):
         row = by_frame.get(int(fid))
         if row is None:
-            raise TrackError(f"{source}: no image for frame {fid} (t={ds.frame_text(i)})")
+            raise ImageError(f"{source}: no image for frame {fid} (t={ds.frame_text(i)})")
         if abs(float(row.t_text) - float(ds.frame_t[i])) > 1e-6:
-            raise TrackError(
+            raise ImageError(
                 f"{source} line {row.line}: frame {fid} has t={row.t_text}, "
                 f"frames.csv has t={ds.frame_text(i)}"
             )
@@ -352,23 +256,6 @@ def track_frames(
     return TrackResult(work, records, epochs, squares)
 
 
-def write_detections(ds: Dataset, folder: str | os.PathLike) -> Path:
-    """Write ``ds.detections`` as ``folder/detections.csv`` atomically (temp file + rename)."""
-    folder = Path(folder)
-    rows = []
-    for fid, (lids, uv) in zip(ds.frame_ids, ds.detections, strict=True):
-        for lid, (u, v) in zip(lids, np.asarray(uv, float).reshape(-1, 2), strict=True):
-            rows.append([str(int(fid)), str(int(lid)), fmt_float(u), fmt_float(v)])
-    dest = folder / "detections.csv"
-    tmp = folder / f".detections.{uuid.uuid4().hex[:12]}.tmp"
-    try:
-        tmp.write_text(csv_text(DETECTIONS, rows), encoding="utf-8")
-        os.replace(tmp, dest)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return dest
-
-
 def track(
     frames: str | os.PathLike,
     dataset: str | os.PathLike,
@@ -396,7 +283,7 @@ def track(
     Raises
     ------
     DatasetError
-        Bad dataset folder; :class:`TrackError` for a bad frames folder or image.
+        Bad dataset folder; :class:`ImageError` for a bad frames folder or image.
         Nothing is written in that case.
     """
     ds = load_dataset(dataset)
@@ -406,7 +293,7 @@ def track(
     if not skip_bad_images:  # fail before the work for a missing file (corrupt ones on read)
         for row in rows:
             if not row.path.is_file():
-                raise TrackError(f"{row.path}: image not found ({source} line {row.line})")
+                raise ImageError(f"{row.path}: image not found ({source} line {row.line})")
 
     cam = ds.camera
 
@@ -414,12 +301,12 @@ def track(
         try:
             image = load_image(rows[i].path)
             if image.shape != (cam.height, cam.width):
-                raise TrackError(
+                raise ImageError(
                     f"{rows[i].path}: image is {image.shape[1]}x{image.shape[0]} px, "
                     f"the camera of dataset.yaml is {cam.width}x{cam.height}"
                 )
             return image
-        except TrackError:
+        except ImageError:
             if skip_bad_images:
                 return None
             raise
@@ -428,75 +315,3 @@ def track(
     if write:
         write_detections(result.dataset, dataset)
     return result
-
-
-# ----------------------------------------------------------------------------
-# Against the truth (simulated datasets)
-# ----------------------------------------------------------------------------
-
-
-def tracking_errors(result: TrackResult) -> dict[str, np.ndarray] | None:
-    """Errors of the assigned detections against the true reprojection (paper's Fig. 6).
-
-    Uses the dataset's ground truth and, for simulated flights, the true
-    landmark positions (``simulation.true_landmarks``). A detection is
-    counted ``wrong`` when the nearest true projection of any landmark is
-    not its assigned landmark's.
-
-    Returns
-    -------
-    dict or None
-        Arrays ``t, frame, landmark_id, du, dv, wrong``; ``None`` without
-        ground truth.
-    """
-    ds = result.dataset
-    if ds.groundtruth is None:
-        return None
-    lm = true_landmarks(ds)
-    index = {int(k): j for j, k in enumerate(ds.landmark_ids)}
-    out: dict[str, list] = {k: [] for k in ("t", "frame", "landmark_id", "du", "dv", "wrong")}
-    for i, (ids, uv) in enumerate(ds.detections):
-        if len(ids) == 0:
-            continue
-        pose = ds.truth_at(float(ds.frame_t[i]))
-        if pose is None:
-            continue
-        proj = ds.camera.project(pose, lm)
-        for lid, p in zip(ids.tolist(), uv, strict=True):
-            j = index[int(lid)]
-            d = np.linalg.norm(proj - p, axis=1)
-            d[~np.isfinite(d)] = np.inf
-            out["t"].append(float(ds.frame_t[i]))
-            out["frame"].append(int(ds.frame_ids[i]))
-            out["landmark_id"].append(int(lid))
-            out["du"].append(float(p[0] - proj[j, 0]))
-            out["dv"].append(float(p[1] - proj[j, 1]))
-            out["wrong"].append(bool(np.argmin(d) != j))
-    return {k: np.asarray(v) for k, v in out.items()}
-
-
-def error_quantiles(errors: dict[str, np.ndarray], bound: float) -> dict:
-    """Quantiles of ``max(|du|, |dv|)`` and the fraction within ``bound``."""
-    e = np.maximum(np.abs(errors["du"]), np.abs(errors["dv"]))
-    if e.size == 0:
-        return {"n": 0}
-    q = np.quantile(e, [0.5, 0.9, 0.98, 1.0])
-    return {
-        "n": int(e.size),
-        "median": float(q[0]),
-        "q90": float(q[1]),
-        "q98": float(q[2]),
-        "max": float(q[3]),
-        "within_bound": float(np.mean(e <= bound)),
-        "wrong": int(np.sum(errors["wrong"])),
-    }
-
-
-def fig_detector_error(path: str | os.PathLike, result: TrackResult) -> Path | None:
-    """The paper's Fig. 6 for the image pipeline: errors of the assigned detections vs time."""
-    errors = tracking_errors(result)
-    if errors is None:
-        return None
-    from ivpose.evaluation.figures import fig_tracking_error
-
-    return fig_tracking_error(path, errors, result.dataset.bounds.pixel)
