@@ -27,12 +27,27 @@ ALLOWED: dict[str, set[str]] = {
     "vision": {"interval", "model", "sets", "estimation", "io"},
     "evaluation": {"interval", "model", "sets", "estimation", "io", "baselines", "sim", "vision"},
     "bench": {
-        "interval", "model", "sets", "estimation", "io", "baselines", "sim", "vision",
+        "interval",
+        "model",
+        "sets",
+        "estimation",
+        "io",
+        "baselines",
+        "sim",
+        "vision",
         "evaluation",
     },  # fmt: skip
     "cli": {
-        "interval", "model", "sets", "estimation", "io", "baselines", "sim", "vision",
-        "evaluation", "bench",
+        "interval",
+        "model",
+        "sets",
+        "estimation",
+        "io",
+        "baselines",
+        "sim",
+        "vision",
+        "evaluation",
+        "bench",
     },  # fmt: skip
 }
 

@@ -14,8 +14,10 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from ivpose.io.dataset import Bounds, Dataset, wrap_angle
+from ivpose.model.angles import wrap_angle
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import R_FORWARD, Camera, euler_rates, euler_zyx_to_matrix
+from ivpose.model.flight import Dataset
 
 FORWARD_CAMERA = Camera(
     width=640, height=480, fx=600.0, fy=600.0, cx=319.5, cy=239.5,

@@ -21,8 +21,9 @@ from ivpose.baselines.ekf import (
     velocity_segments,
 )
 from ivpose.baselines.pnp import camera_from_robot_pose
-from ivpose.io.dataset import Bounds, wrap_angle
 from ivpose.io.results import check_epochs
+from ivpose.model.angles import wrap_angle
+from ivpose.model.bounds import Bounds
 
 POS_TOL = 1e-3  # sub-millimetre
 ANG_TOL = np.radians(0.01)

@@ -13,8 +13,8 @@ from ivpose.baselines.pnp import (
     run_pnp,
     solve_frame,
 )
-from ivpose.io.dataset import wrap_angle
 from ivpose.io.results import check_epochs
+from ivpose.model.angles import wrap_angle
 
 POS_TOL = 1e-4  # 0.1 mm
 ANG_TOL = np.radians(0.01)

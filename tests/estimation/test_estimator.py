@@ -17,7 +17,8 @@ from ivpose.estimation.estimator import (
     run_flight,
 )
 from ivpose.estimation.frame import prior_box, solve_frame
-from ivpose.evaluation.score import angle_contained, score
+from ivpose.evaluation.score import score
+from ivpose.model.angles import angle_contained
 from ivpose.sim.simulate import simulate
 
 CLEAN_SECONDS = 12.0

@@ -10,10 +10,14 @@ from rich.console import Console
 from typer.testing import CliRunner
 
 from ivpose.cli import app
-from ivpose.evaluation.score import angle_contained, score, stats, wrap_pi
-from ivpose.io.dataset import Bounds, Dataset, write_dataset
-from ivpose.io.results import Epoch, write_results
+from ivpose.evaluation.score import score, stats, summarize
+from ivpose.io.dataset import write_dataset
+from ivpose.io.results import write_results
+from ivpose.model.angles import angle_contained, wrap_angle
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 
 PI = np.pi
 
@@ -46,9 +50,10 @@ def test_angle_contained_vectorized() -> None:
     assert angle_contained(lo, hi, a).tolist() == [True, False, True]
 
 
-def test_wrap_pi() -> None:
+def test_wrap_angle() -> None:
     d = np.array([PI, -PI, 1.5 * PI, -1.5 * PI, 0.1, 2 * PI + 0.2])
-    assert np.allclose(wrap_pi(d), [PI, PI, -0.5 * PI, 0.5 * PI, 0.1, 0.2])
+    assert np.allclose(wrap_angle(d), [-PI, -PI, -0.5 * PI, 0.5 * PI, 0.1, 0.2])
+    assert np.all((wrap_angle(d) >= -PI) & (wrap_angle(d) < PI))
 
 
 def test_stats() -> None:
@@ -197,7 +202,7 @@ def test_print_table() -> None:
 def test_cli_score(tmp_path: Path) -> None:
     ds = tiny()
     write_dataset(ds, tmp_path / "ds")
-    write_results(tmp_path / "res", ds, tiny_epochs(), {})
+    write_results(tmp_path / "res", ds, tiny_epochs(), summarize(ds, tiny_epochs(), {}))
     res = CliRunner().invoke(app, ["score", str(tmp_path / "ds"), str(tmp_path / "res")])
     assert res.exit_code == 0, res.output
     assert "image faults" in res.output and "1 (25.00 %)" in res.output

@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from ivpose.io.dataset import (
-    Bounds,
-    Dataset,
-    DatasetError,
-    load_dataset,
-    write_dataset,
-)
+from ivpose.io.dataset import DatasetError, load_dataset, write_dataset
+from ivpose.model.bounds import Bounds
+from ivpose.model.flight import Dataset
 from ivpose.sim.simulate import simulate
 
 # ---------------------------------------------------------------------------

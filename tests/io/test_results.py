@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ivpose.io.dataset import Dataset
-from ivpose.io.results import Epoch, ResultError, read_results, write_results
+from ivpose.evaluation.score import summarize
+from ivpose.io.results import ResultError, read_results, write_results
 from ivpose.model.camera import euler_zyx_to_matrix
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 from ivpose.sim.simulate import simulate
 
 SPEC_HEADER = (
@@ -52,7 +54,9 @@ def written(tmp_path: Path, ds: Dataset) -> tuple[Path, list[Epoch], dict]:
     epochs = make_epochs(ds)
     random.Random(0).shuffle(epochs)  # the writer sorts
     out = tmp_path / "run"
-    summary = write_results(out, ds, epochs, {"runtime_s": 1.25, "epsilon": np.float64(0.01)})
+    summary = write_results(
+        out, ds, epochs, summarize(ds, epochs, {"runtime_s": 1.25, "epsilon": np.float64(0.01)})
+    )
     return out, epochs, summary
 
 
@@ -71,7 +75,7 @@ def test_header_without_extras(tmp_path: Path, ds: Dataset) -> None:
     epochs = make_epochs(ds)
     for e in epochs:
         e.extra = {}
-    write_results(tmp_path / "r", ds, epochs, {})
+    write_results(tmp_path / "r", ds, epochs, summarize(ds, epochs, {}))
     assert (tmp_path / "r" / "epochs.csv").read_text().splitlines()[0] == SPEC_HEADER
 
 
@@ -126,7 +130,7 @@ def test_tum_quaternion_of_a_known_pose(tmp_path: Path, ds: Dataset) -> None:
     epochs = make_epochs(ds)
     first = next(e for e in epochs if e.frame == 0)
     first.estimate = np.array([1.0, 2.0, 3.0, 0.0, 0.0, np.pi / 2])  # yaw 90 deg
-    write_results(tmp_path / "r", ds, epochs, {})
+    write_results(tmp_path / "r", ds, epochs, summarize(ds, epochs, {}))
     line = (tmp_path / "r" / "estimate.tum").read_text().splitlines()[0].split()
     assert line[0] == ds.frame_t_text[0]
     assert np.allclose([float(v) for v in line[4:]], [0, 0, np.sqrt(0.5), np.sqrt(0.5)])
@@ -167,7 +171,7 @@ def test_summary_without_truth(tmp_path: Path, ds: Dataset) -> None:
     no_truth = simulate("paper", duration=3.0)
     epochs = make_epochs(no_truth)
     no_truth.groundtruth = None
-    s = write_results(tmp_path / "r", no_truth, epochs, {})
+    s = write_results(tmp_path / "r", no_truth, epochs, summarize(no_truth, epochs, {}))
     assert "err2d_cm" not in s and "containment_rate" not in s
     assert s["n_faults"] == 4
 
@@ -216,7 +220,7 @@ def test_bad_epoch_writes_nothing(tmp_path: Path, ds: Dataset, change, match: st
 
 def test_failed_write_keeps_previous_results(tmp_path: Path, ds: Dataset) -> None:
     out = tmp_path / "run"
-    write_results(out, ds, make_epochs(ds), {})
+    write_results(out, ds, make_epochs(ds), summarize(ds, make_epochs(ds), {}))
     (out / "plot.png").write_bytes(b"png")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     with pytest.raises(ResultError):

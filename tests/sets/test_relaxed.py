@@ -29,7 +29,7 @@ import pytest
 
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
 from ivpose.estimation.frame import prior_box, solve_frame
-from ivpose.evaluation.score import score
+from ivpose.evaluation.score import score, summarize
 from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.io.results import read_results, write_results
 from ivpose.model.camera import euler_zyx_to_matrix
@@ -516,7 +516,7 @@ def test_relax_and_strict_prediction_on_paper(burst_flight, tmp_path) -> None:
         if e.kind == "image" and e.status == "fault":
             assert e.extra["fault"] in ("inconsistent", "prediction")
     # the extension columns survive a write / read cycle
-    write_results(tmp_path / "relax", ds, relax, {"fault_policy": "relax"})
+    write_results(tmp_path / "relax", ds, relax, summarize(ds, relax, {"fault_policy": "relax"}))
     back = read_results(tmp_path / "relax")
     assert [e.extra.get("q") for e in back] == [e.extra.get("q") for e in relax]
     assert [str(e.extra.get("isolated") or "") for e in back] == [

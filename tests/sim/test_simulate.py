@@ -12,8 +12,9 @@ from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
 from ivpose.cli import app
-from ivpose.io.dataset import Dataset, load_dataset
+from ivpose.io.dataset import load_dataset
 from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
+from ivpose.model.flight import Dataset
 from ivpose.sim.simulate import (
     ALTITUDE_BOUNDS,
     SCENARIOS,

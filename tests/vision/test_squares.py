@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ivpose.estimation.frame import prior_box
-from ivpose.io.dataset import Bounds
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.sim.render import Renderer, Scene
 from ivpose.sim.simulate import (

@@ -74,9 +74,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
-from ivpose.io.dataset import Bounds, Dataset, wrap_angle
-from ivpose.io.results import Epoch
+from ivpose.model.angles import wrap_angle
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 
 #: Chi-square 99 % quantile with 2 degrees of freedom.
 CHI2_2DOF_99 = 9.21

@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ivpose.io.dataset import Dataset
-from ivpose.io.results import Epoch
 from ivpose.model.camera import Camera, matrix_to_euler_zyx
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 
 #: Fewest detections a frame needs to be solved.
 MIN_POINTS = 4

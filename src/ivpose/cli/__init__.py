@@ -134,6 +134,7 @@ def run_command(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ivpose.estimation.estimator import EstimatorConfig, run_flight
+    from ivpose.evaluation.score import summarize
     from ivpose.io.dataset import load_dataset
     from ivpose.io.results import write_results
 
@@ -185,7 +186,7 @@ def run_command(
         "fault_policy": fault_policy,
     }
     try:
-        write_results(out, ds, epochs, meta)
+        write_results(out, ds, epochs, summarize(ds, epochs, meta))
     except ValueError as exc:
         _fail(exc)
     _print_run_summary(console, out, ds, epochs, stats, duration)

@@ -38,8 +38,8 @@ import numpy as np
 
 from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.estimation.prediction import Predictor
-from ivpose.io.dataset import Dataset
-from ivpose.io.results import Epoch
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 from ivpose.sets.contractors import FrameData
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving
 from ivpose.sets.relaxed import (

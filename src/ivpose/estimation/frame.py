@@ -2,21 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
 
 from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import CtcFrame, FrameData
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
-
-
-class ErrorBounds(Protocol):
-    """Anything with ``pixel`` and ``landmark`` half-widths (e.g. ``dataset.Bounds``)."""
-
-    pixel: float
-    landmark: float
 
 
 def prior_box(

@@ -572,11 +572,46 @@ class Predictor:
         vb, wb = float(velocity_bound), float(angular_rate_bound)
         if not (vb >= 0.0 and wb >= 0.0 and math.isfinite(vb) and math.isfinite(wb)):
             raise ValueError("velocity and angular-rate bounds must be finite and >= 0")
+        self.velocity_bound, self.rate_bound = vb, wb
         self.times = np.ascontiguousarray(vel[:, 0])
         self.rows_lo, self.rows_hi = _row_boxes(np.ascontiguousarray(vel[:, 1:]), vb, wb)
         self.max_step = _check_step(max_step)
         self.tight = bool(tight)
         self.n_refine = int(n_refine)
+
+    def extend(self, velocity: np.ndarray) -> None:
+        """Append velocity rows ``(m, 7)`` as they arrive (times after the last row's).
+
+        Row ``i`` holds until the next one; the previously last row, which
+        held "from its time onwards", now ends where the first new row begins.
+        """
+        vel = np.array(velocity, dtype=np.float64).reshape(-1, 7)
+        if vel.shape[0] == 0:
+            return
+        if not np.isfinite(vel).all():
+            raise ValueError("velocity rows contain NaN or infinite values")
+        times = np.concatenate([self.times, vel[:, 0]])
+        if not (np.diff(times) > 0).all():
+            raise ValueError(
+                f"velocity times must be strictly increasing (row at t={vel[0, 0]!r} after "
+                f"t={self.times[-1]!r})"
+            )
+        lo, hi = _row_boxes(np.ascontiguousarray(vel[:, 1:]), self.velocity_bound, self.rate_bound)
+        self.times = np.ascontiguousarray(times)
+        self.rows_lo = np.ascontiguousarray(np.concatenate([self.rows_lo, lo]))
+        self.rows_hi = np.ascontiguousarray(np.concatenate([self.rows_hi, hi]))
+
+    def discard_before(self, t: float) -> None:
+        """Forget the rows that end before ``t`` (the row in force at ``t`` is kept).
+
+        A live estimator calls this with the oldest time it may still
+        propagate from, so that memory stays bounded over any flight length.
+        """
+        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        if i > 0:
+            self.times = self.times[i:].copy()
+            self.rows_lo = self.rows_lo[i:].copy()
+            self.rows_hi = self.rows_hi[i:].copy()
 
     def input_box(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The input box ``[u]`` in force at time ``t``."""

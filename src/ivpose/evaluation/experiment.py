@@ -40,9 +40,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ivpose.evaluation.score import Score, _clean, score
-from ivpose.io.dataset import Dataset, load_dataset, to_builtin, write_dataset
-from ivpose.io.results import Epoch, read_results, write_results
+from ivpose.evaluation.score import Score, score, summarize
+from ivpose.io.dataset import json_ready, load_dataset, write_dataset
+from ivpose.io.results import read_results, write_results
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 from ivpose.sim.simulate import ALTITUDE_BOUNDS, simulate
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -398,7 +400,7 @@ def write_and_score(
         **({"info": run.info} if run.info else {}),
     }
     folder = out / rel
-    write_results(folder, ds, run.epochs, meta)
+    write_results(folder, ds, run.epochs, summarize(ds, run.epochs, meta))
     return score(ds, read_results(folder))
 
 
@@ -729,7 +731,7 @@ def run_paper_experiment(
     }
     from ivpose.evaluation import report
 
-    result = _clean(to_builtin(result))
+    result = json_ready(result)
     (out / "experiment.json").write_text(
         json.dumps(result, indent=2, allow_nan=False) + "\n", encoding="utf-8"
     )

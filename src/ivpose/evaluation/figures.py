@@ -26,8 +26,8 @@ from matplotlib.collections import PatchCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from ivpose.evaluation.score import horizontal_error, pose_error  # noqa: E402
-from ivpose.io.dataset import Dataset  # noqa: E402
-from ivpose.io.results import Epoch  # noqa: E402
+from ivpose.model.epoch import Epoch  # noqa: E402
+from ivpose.model.flight import Dataset  # noqa: E402
 
 DPI = 120
 #: Pixel errors below this are drawn at it (log axes).

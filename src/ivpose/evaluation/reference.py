@@ -53,10 +53,11 @@ Two codac pitfalls met while writing this module (codac 2.1.2):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
+from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
 from ivpose.sets.paving import DEFAULT_EPS, Subpaving
 
@@ -64,13 +65,6 @@ try:  # codac is a test dependency, not a runtime one
     import codac
 except ImportError:  # pragma: no cover - exercised only without codac
     codac = None
-
-
-class ErrorBounds(Protocol):
-    """Anything with ``pixel`` and ``landmark`` half-widths (e.g. ``dataset.Bounds``)."""
-
-    pixel: float
-    landmark: float
 
 
 def _require_codac() -> Any:

@@ -55,9 +55,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ivpose.evaluation.score import _clean, contains, score
-from ivpose.io.dataset import Dataset, load_dataset, write_dataset
-from ivpose.io.results import Epoch, read_results, write_results
+from ivpose.evaluation.score import contains, score, summarize
+from ivpose.io.dataset import json_ready, load_dataset, write_dataset
+from ivpose.io.results import read_results, write_results
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 from ivpose.sim.simulate import simulate
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -410,14 +412,14 @@ def run_robustness_experiment(
     def done(sc: str, policy: str, epochs: list[Epoch], wall: float) -> None:
         folder = out / "results" / sc / policy
         meta = {"scenario": sc, "policy": policy, "q_max": q_max, "wall_time_s": wall}
-        write_results(folder, datasets[sc], epochs, meta)
+        write_results(folder, datasets[sc], epochs, summarize(datasets[sc], epochs, meta))
         back = read_results(folder)
         runs[sc, policy] = {
             "scenario": sc,
             "policy": policy,
             "wall_time_s": wall,
             "results": str(folder.relative_to(out)),
-            "metrics": _clean(score_run(datasets[sc], back)),
+            "metrics": json_ready(score_run(datasets[sc], back)),
         }
         _say(console, f"{sc} / {policy}: {wall:.1f} s")
 
@@ -442,7 +444,7 @@ def run_robustness_experiment(
         "datasets": info,
         "runs": ordered,
     }
-    (out / "robustness.json").write_text(json.dumps(_clean(result), indent=2) + "\n")
+    (out / "robustness.json").write_text(json.dumps(json_ready(result), indent=2) + "\n")
     (out / "robustness.md").write_text(markdown(result))
     if console is not None:
         print_tables(result, console)

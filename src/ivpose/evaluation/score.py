@@ -22,42 +22,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ivpose.io.dataset import json_ready
+from ivpose.model.angles import AXES, angle_contained, wrap_angle
+
 if TYPE_CHECKING:  # pragma: no cover
     from rich.console import Console
 
-    from ivpose.io.dataset import Dataset
-    from ivpose.io.results import Epoch
-
-AXES = ("x", "y", "z", "roll", "pitch", "yaw")
-TWO_PI = 2.0 * np.pi
-
-
-def angle_contained(lo, hi, a) -> np.ndarray:
-    """Whether ``a + 2 k pi`` lies in ``[lo, hi]`` for some integer ``k``.
-
-    Parameters
-    ----------
-    lo, hi, a : array_like
-        Interval bounds (``lo <= hi``, may extend past +-pi or be infinite)
-        and angles, broadcast together.
-
-    Returns
-    -------
-    ndarray of bool
-        ``False`` for empty intervals (``lo > hi``) and NaNs.
-    """
-    lo, hi, a = np.broadcast_arrays(*(np.asarray(v, float) for v in (lo, hi, a)))
-    with np.errstate(invalid="ignore"):
-        wide = (hi - lo) >= TWO_PI
-        k = np.ceil((lo - a) / TWO_PI)  # smallest k with a + 2 k pi >= lo
-        inside = (a + k * TWO_PI) <= hi
-    ok = np.isfinite(a) & (lo <= hi)
-    return np.asarray(ok & (wide | (np.isfinite(lo) & inside)))
-
-
-def wrap_pi(d) -> np.ndarray:
-    """Wrap angle differences to ``(-pi, pi]``."""
-    return np.pi - np.mod(np.pi - np.asarray(d, float), TWO_PI)
+    from ivpose.model.epoch import Epoch
+    from ivpose.model.flight import Dataset
 
 
 def contains(lo: np.ndarray, hi: np.ndarray, truth: np.ndarray) -> bool:
@@ -107,7 +79,7 @@ class Score:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (NaN -> None); truth-based entries only with ground truth."""
-        d = _clean(asdict(self))
+        d = json_ready(asdict(self))
         if not self.has_truth:
             for key in (
                 "containment_rate", "containment_rate_image", "containment_rate_predict",
@@ -160,17 +132,6 @@ def _fmt_stats(s: dict[str, float]) -> str:
     return " / ".join("-" if math.isnan(s[k]) else f"{s[k]:.2f}" for k in s)
 
 
-def _clean(obj: Any) -> Any:
-    """Replace non-finite floats by None, recursively."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def _widths(epochs: list[Epoch]) -> tuple[dict[str, float | None], dict[str, int]]:
     """Mean widths per component over ok image epochs with a hull."""
     w = [e.hi - e.lo for e in epochs if e.kind == "image" and e.status == "ok" and e.lo is not None]
@@ -215,7 +176,7 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
         if e.kind == "image" and e.estimate is not None:
             est = np.asarray(e.estimate, float)
             err2d.append(100.0 * float(np.hypot(*(est[:2] - truth[:2]))))
-            yaw.append(float(np.degrees(abs(wrap_pi(est[5] - truth[5])))))
+            yaw.append(float(np.degrees(abs(wrap_angle(est[5] - truth[5])))))
     n_hit = hits["image"][0] + hits["predict"][0]
     n_all = hits["image"][1] + hits["predict"][1]
     return Score(
@@ -262,7 +223,7 @@ def pose_error(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, np.ndarray]:
             for j, (ax, k) in enumerate(((0, 100.0), (1, 100.0))):
                 row[:, j] = k * (np.array([lo[ax], mid[ax], hi[ax]]) - truth[ax])
             if np.isfinite(mid[5]):
-                d = float(wrap_pi(mid[5] - truth[5]))
+                d = float(wrap_angle(mid[5] - truth[5]))
                 row[:, 2] = np.degrees([d - (mid[5] - lo[5]), d, d + (hi[5] - mid[5])])
         ts.append(e.t)
         rows.append(row)
@@ -288,3 +249,13 @@ def horizontal_error(ds: Dataset, epochs: Sequence[Epoch]) -> tuple[np.ndarray, 
         ts.append(e.t)
         errs.append(err)
     return np.array(ts), np.array(errs)
+
+
+def summarize(dataset: Dataset, epochs: Sequence[Epoch], meta: dict | None = None) -> dict:
+    """The ``summary.json`` content: dataset, counts, rates, widths, scores, meta."""
+    return {
+        "dataset": dataset.name,
+        "n_frames": int(dataset.n_frames),
+        **score(dataset, list(epochs)).to_dict(),
+        "meta": json_ready(meta or {}),
+    }

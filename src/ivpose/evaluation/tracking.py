@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ivpose.evaluation.figures import fig_tracking_error
-from ivpose.io.dataset import Dataset
+from ivpose.model.flight import Dataset
 from ivpose.sim.render import true_landmarks
 
 

@@ -22,21 +22,19 @@ import os
 import shutil
 import uuid
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
+from ivpose.model.flight import Dataset
+from ivpose.model.measurements import latest_row
 
 FORMAT = "ivpose-dataset/1"
-
-#: Maximum age of the attitude/altitude row used for a frame (spec rule).
-SENSOR_MAX_AGE = 0.05
-#: Slack on :data:`SENSOR_MAX_AGE` for decimal times (``3.05 - 3.0`` is not 0.05).
-_AGE_SLACK = 1e-9
 
 FRAMES = ("t", "frame")
 DETECTIONS = ("frame", "landmark_id", "u", "v")
@@ -61,135 +59,6 @@ _KNOWN_KEYS = ("format", "name", "camera", "landmarks", "bounds")
 
 class DatasetError(ValueError):
     """Malformed dataset; the message names the file, line or key, and the problem."""
-
-
-@dataclass(frozen=True)
-class Bounds:
-    """Half-widths of the bounded-error model (SI units, all non-negative)."""
-
-    pixel: float
-    landmark: float
-    altitude: float
-    attitude: float
-    velocity: float
-    angular_rate: float
-
-
-@dataclass(eq=False)
-class Dataset:
-    """One flight: camera, landmarks, bounds, image epochs and sensor streams.
-
-    Parameters
-    ----------
-    name : str
-        Free text from ``dataset.yaml``.
-    camera : Camera
-        Intrinsics, distortion and mounting.
-    landmark_ids, landmarks : ndarray
-        ``(L,)`` ids and ``(L, 3)`` world positions, in ``dataset.yaml`` order.
-    bounds : Bounds
-        Error bounds.
-    frame_t, frame_ids : ndarray
-        ``(F,)`` image epoch times and frame numbers, as in ``frames.csv``.
-    detections : list of (ndarray, ndarray)
-        Per frame index: landmark ids ``(k,)`` and pixels ``(k, 2)``.
-    attitude, altitude, velocity : ndarray
-        ``(n, 3)`` t, roll, pitch; ``(n, 2)`` t, z; ``(n, 7)`` t, v_b, w_b.
-    groundtruth : ndarray or None
-        ``(n, 7)`` t, x, y, z, roll, pitch, yaw.
-    extras : dict
-        Top-level ``dataset.yaml`` keys outside the spec (e.g. ``simulation``,
-        ``injected_faults``); written back unchanged.
-    frame_t_text : list of str or None
-        The ``t`` text of each ``frames.csv`` row (``None``: use ``repr``).
-    """
-
-    name: str
-    camera: Camera
-    landmark_ids: np.ndarray
-    landmarks: np.ndarray
-    bounds: Bounds
-    frame_t: np.ndarray
-    frame_ids: np.ndarray
-    detections: list[tuple[np.ndarray, np.ndarray]]
-    attitude: np.ndarray
-    altitude: np.ndarray
-    velocity: np.ndarray
-    groundtruth: np.ndarray | None
-    extras: dict = field(default_factory=dict)
-    frame_t_text: list[str] | None = None
-    _truth_cache: tuple | None = field(default=None, init=False, repr=False)
-
-    @property
-    def n_frames(self) -> int:
-        """Number of image epochs."""
-        return len(self.frame_t)
-
-    def frame_text(self, i: int) -> str:
-        """The ``t`` of frame index ``i`` as text, exactly as ``frames.csv`` has it."""
-        if self.frame_t_text is not None:
-            return self.frame_t_text[i]
-        return repr(float(self.frame_t[i]))
-
-    def landmark_position(self, lid: int) -> np.ndarray:
-        """World position ``(3,)`` of landmark ``lid`` (``KeyError`` if unknown)."""
-        hit = np.flatnonzero(self.landmark_ids == lid)
-        if hit.size == 0:
-            raise KeyError(f"unknown landmark id {lid}")
-        return self.landmarks[hit[0]].copy()
-
-    def sensor_prior(self, i: int) -> tuple[float, float, float]:
-        """Measured ``(z, roll, pitch)`` for frame index ``i``.
-
-        Spec rule: the row at the frame time, else the latest row before it;
-        that row must be at most 0.05 s old.
-        """
-        t = float(self.frame_t[i])
-        k_alt = _sensor_row(self.altitude[:, 0], t)
-        k_att = _sensor_row(self.attitude[:, 0], t)
-        if k_alt is None or k_att is None:
-            which = "altitude" if k_alt is None else "attitude"
-            raise DatasetError(f"frame index {i} (t={t!r}): no {which} row within 0.05 s")
-        z = float(self.altitude[k_alt, 1])
-        return z, float(self.attitude[k_att, 1]), float(self.attitude[k_att, 2])
-
-    def velocity_at(self, t: float) -> np.ndarray:
-        """Velocity row ``(6,)`` in force at ``t`` (row i covers ``[t_i, t_(i+1))``)."""
-        k = int(np.searchsorted(self.velocity[:, 0], t, side="right")) - 1
-        if k < 0:
-            raise ValueError(f"t={t!r} is before the first velocity row")
-        return self.velocity[k, 1:].copy()
-
-    def truth_at(self, t: float) -> np.ndarray | None:
-        """Ground-truth pose ``(6,)`` linearly interpolated at ``t``.
-
-        Angles are unwrapped before interpolating and wrapped to ``[-pi, pi)``
-        after. ``None`` without ground truth or outside its time range.
-        """
-        gt = self.groundtruth
-        if gt is None or len(gt) == 0 or not gt[0, 0] <= t <= gt[-1, 0]:
-            return None
-        if self._truth_cache is None or self._truth_cache[0] is not gt:
-            unwrapped = gt.copy()
-            unwrapped[:, 4:] = np.unwrap(gt[:, 4:], axis=0)
-            self._truth_cache = (gt, unwrapped)
-        u = self._truth_cache[1]
-        pose = np.array([np.interp(t, u[:, 0], u[:, c]) for c in range(1, 7)])
-        pose[3:] = wrap_angle(pose[3:])
-        return pose
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to ``[-pi, pi)``."""
-    return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _sensor_row(times: np.ndarray, t: float) -> int | None:
-    """Index of the row used at ``t`` by the spec rule, ``None`` if none qualifies."""
-    k = int(np.searchsorted(times, t, side="right")) - 1
-    if k < 0 or t - times[k] > SENSOR_MAX_AGE + _AGE_SLACK:
-        return None
-    return k
 
 
 # ----------------------------------------------------------------------------
@@ -526,7 +395,7 @@ def _check_sensor_cover(
 ) -> None:
     """Every frame needs a row at its time or at most 0.05 s before (spec rule)."""
     for k, t in enumerate(frame_t):
-        if _sensor_row(data[:, 0], float(t)) is not None:
+        if latest_row(data[:, 0], float(t)) is not None:
             continue
         j = int(np.searchsorted(data[:, 0], t, side="right")) - 1
         latest = "there is no earlier row"
@@ -623,6 +492,18 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
 def fmt_float(x: float) -> str:
     """Shortest text that reads back as the same float (``inf``, ``-inf`` kept)."""
     return repr(float(x))
+
+
+def json_ready(obj: Any) -> Any:
+    """Plain Python for ``json.dumps(..., allow_nan=False)``: numpy converted, NaN/inf as None."""
+    obj = to_builtin(obj)
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def to_builtin(obj: Any) -> Any:

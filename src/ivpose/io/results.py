@@ -13,70 +13,31 @@ import json
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ivpose.evaluation.score import AXES, _clean, score
 from ivpose.io.dataset import (
-    Dataset,
     DatasetError,
     csv_text,
     fmt_float,
+    json_ready,
     read_csv_table,
-    to_builtin,
     write_folder,
 )
+from ivpose.model.angles import AXES
+from ivpose.model.epoch import Epoch, EpochKind, EpochStatus
+from ivpose.model.flight import Dataset
 
 BOUND_COLUMNS = tuple(f"{ax}_{side}" for ax in AXES for side in ("lo", "hi"))
 EPOCH_COLUMNS = ("t", "frame", "kind", "status", "n_landmarks", "n_boxes", *BOUND_COLUMNS, *AXES)
 RESULT_FILES = ("epochs.csv", "estimate.tum", "summary.json")
-KINDS = ("image", "predict")
-STATUSES = ("ok", "fault")
 
 
 class ResultError(DatasetError):
     """Epochs inconsistent with the dataset or the result format."""
-
-
-@dataclass
-class Epoch:
-    """One output epoch (a row of ``epochs.csv``).
-
-    Parameters
-    ----------
-    t : float
-        Epoch time; for image epochs the frame's time.
-    frame : int or None
-        Frame number for image epochs, ``None`` for predict epochs.
-    kind : str
-        ``"image"`` or ``"predict"``.
-    status : str
-        ``"ok"`` or ``"fault"`` (empty solution set).
-    n_landmarks, n_boxes : int
-        Detections used, boxes in the outer subpaving.
-    lo, hi : ndarray or None
-        ``(6,)`` hull of the pose domain; ``None`` on faults or for point
-        estimators. ``+-inf`` allowed, NaN not.
-    estimate : ndarray or None
-        ``(6,)`` finite point estimate, or ``None`` (empty columns).
-    extra : dict
-        Extension columns, written after the spec columns.
-    """
-
-    t: float
-    frame: int | None
-    kind: str
-    status: str
-    n_landmarks: int
-    n_boxes: int
-    lo: np.ndarray | None = None
-    hi: np.ndarray | None = None
-    estimate: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------
@@ -96,7 +57,7 @@ def _vec(v: Any, what: str, where: str, allow_inf: bool) -> np.ndarray:
 
 def _check_epoch(e: Epoch, where: str) -> None:
     """Field-level consistency of one epoch."""
-    if e.kind not in KINDS or e.status not in STATUSES:
+    if not isinstance(e.kind, EpochKind) or not isinstance(e.status, EpochStatus):
         raise ResultError(f"{where}: kind/status must be image|predict and ok|fault")
     if not math.isfinite(e.t):
         raise ResultError(f"{where}: t is not finite")
@@ -209,20 +170,13 @@ def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -
     }
 
 
-def summarize(dataset: Dataset, epochs: Sequence[Epoch], meta: dict | None = None) -> dict:
-    """The ``summary.json`` content: dataset, counts, rates, widths, scores, meta."""
-    return {
-        "dataset": dataset.name,
-        "n_frames": int(dataset.n_frames),
-        **score(dataset, list(epochs)).to_dict(),
-        "meta": _clean(to_builtin(meta or {})),
-    }
-
-
 def write_results(
-    out_dir: str | os.PathLike, dataset: Dataset, epochs: list[Epoch], meta: dict
+    out_dir: str | os.PathLike, dataset: Dataset, epochs: list[Epoch], summary: dict
 ) -> dict:
-    """Write a result folder; return the summary dict.
+    """Write a result folder with ``summary`` as ``summary.json``; return the summary.
+
+    The summary is computed by the caller (counts, scores and meta:
+    :func:`ivpose.evaluation.score.summarize`); this module only writes.
 
     Raises
     ------
@@ -232,7 +186,7 @@ def write_results(
         written in that case.
     """
     frame_text = check_epochs(dataset, epochs)
-    summary = summarize(dataset, epochs, meta)
+    summary = json_ready(summary)
     texts = _texts(epochs, frame_text, summary)
     write_folder(out_dir, texts, RESULT_FILES, validate=read_results)
     return summary
@@ -270,7 +224,7 @@ def _optional_vec(table, k: int, cols: Sequence[str], what: str) -> np.ndarray |
 def _epoch(table, k: int, extra_cols: list[str]) -> Epoch:
     c = table.columns
     kind, status = c["kind"][k], c["status"][k]
-    if kind not in KINDS or status not in STATUSES:
+    if kind not in EpochKind._value2member_map_ or status not in EpochStatus._value2member_map_:
         raise table.error(k, f"kind '{kind}' / status '{status}' not image|predict, ok|fault")
     frame = table.int_at("frame", k, minimum=0) if c["frame"][k] != "" else None
     if (frame is None) != (kind == "predict"):

@@ -69,8 +69,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from ivpose.estimation.frame import ErrorBounds
 from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import (
     Contractor,

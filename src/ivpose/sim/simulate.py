@@ -19,8 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ivpose.io.dataset import Bounds, Dataset, wrap_angle
+from ivpose.model.angles import wrap_angle
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import R_FORWARD, Camera, euler_zyx_to_matrix
+from ivpose.model.flight import Dataset
 
 G = 9.81
 #: Length of the paper flight (s) and its number of image frames.

@@ -36,9 +36,10 @@ import numpy as np
 
 from ivpose.estimation.estimator import TWO_PI, YAW, Estimator, EstimatorConfig, recentre_yaw
 from ivpose.estimation.frame import prior_box
-from ivpose.io.dataset import Dataset, load_dataset, write_detections
+from ivpose.io.dataset import load_dataset, write_detections
 from ivpose.io.images import INDEX_NAME, FrameImage, ImageError, load_image, read_index
-from ivpose.io.results import Epoch
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
 from ivpose.vision.squares import AssociationConfig, DetectorConfig, associate, detect_squares
 
 # ----------------------------------------------------------------------------
