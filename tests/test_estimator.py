@@ -2,21 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tracemalloc
 
 import numpy as np
 import pytest
 
+from ivpose.dataset import wrap_angle
 from ivpose.estimator import (
     Estimator,
     EstimatorConfig,
     point_estimate,
     predict_times,
-    recentre_yaw,
+    recentre_angles,
     run_flight,
 )
-from ivpose.score import angle_contained, score
+from ivpose.score import angle_contained, contains, score
 from ivpose.simulate import simulate
 from ivpose.solver import prior_box, solve_frame
 
@@ -149,7 +151,51 @@ def test_zero_detections_give_a_sound_unbounded_domain():
     assert np.all((e.lo[:3] <= truth[:3]) & (truth[:3] <= e.hi[:3]))
 
 
-def test_recentre_yaw_keeps_the_angle():
+def _roll_through_pi_flight():
+    """Zero errors, hovering, roll from π - 0.004 to π + 0.004 rad in 1 s (rows wrapped)."""
+    base = simulate("paper-clean", seed=0, duration=1.0)
+    t = np.round(np.arange(11) * 0.1, 10)
+    rate = 0.008
+    poses = np.tile(base.truth_at(0.0), (len(t), 1))
+    poses[:, 3] = math.pi - 0.004 + rate * t
+    poses[:, 4] = 0.0  # level pitch: roll' = wx exactly
+    detections = []
+    for pose in poses:
+        uv = base.camera.project(pose, base.landmarks)  # landmarks and pixels exact
+        seen = base.camera.in_image(uv, margin=5.0)
+        detections.append((base.landmark_ids[seen], uv[seen]))
+    zeros = np.zeros((len(t), 1))
+    velocity = np.hstack([t[:, None], zeros, zeros, zeros, zeros + rate, zeros, zeros])
+    return dataclasses.replace(
+        base,
+        frame_t=t,
+        frame_ids=np.arange(len(t)),
+        frame_t_text=None,
+        detections=detections,
+        attitude=np.column_stack([t, wrap_angle(poses[:, 3]), poses[:, 4]]),
+        altitude=np.column_stack([t, poses[:, 2]]),
+        velocity=velocity,
+        groundtruth=np.column_stack([t, poses[:, :3], wrap_angle(poses[:, 3:])]),
+        extras={},
+    )
+
+
+@pytest.mark.parametrize("policy", ["restart", "retry", "relax"])
+def test_roll_crossing_pi_is_consistent(policy):
+    """Issue 11 item 2: the prior ∩ prediction follows the modulo-2π rule for roll too."""
+    ds = _roll_through_pi_flight()
+    assert ds.attitude[4, 1] > 3.14 and ds.attitude[6, 1] < -3.14  # the rows wrap
+    assert all(len(ids) >= 4 for ids, _ in ds.detections)
+    epochs, stats = run_flight(ds, EstimatorConfig(fault_policy=policy, predict_rate=20))
+    assert stats.n_faults == 0
+    assert all(e.status == "ok" and contains(e.lo, e.hi, ds.truth_at(e.t)) for e in epochs)
+    for e in epochs:  # every angle interval kept centred in [-π, π)
+        assert np.all(-math.pi <= 0.5 * (e.lo[3:] + e.hi[3:])) and np.all(
+            0.5 * (e.lo[3:] + e.hi[3:]) < math.pi + 1e-12
+        )
+
+
+def test_recentre_angles_keeps_the_angle():
     rng = np.random.default_rng(0)
     for _ in range(200):
         c = rng.uniform(-40, 40)
@@ -158,7 +204,7 @@ def test_recentre_yaw_keeps_the_angle():
         hi = np.zeros(6)
         lo[5], hi[5] = c - w, c + w
         a = rng.uniform(c - w, c + w)
-        recentre_yaw(lo, hi)
+        recentre_angles(lo, hi)
         assert -math.pi <= 0.5 * (lo[5] + hi[5]) < math.pi + 1e-12
         assert angle_contained(lo[5], hi[5], a)
 

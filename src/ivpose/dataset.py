@@ -138,11 +138,12 @@ class Dataset:
             raise KeyError(f"unknown landmark id {lid}")
         return self.landmarks[hit[0]].copy()
 
-    def sensor_prior(self, i: int) -> tuple[float, float, float]:
-        """Measured ``(z, roll, pitch)`` for frame index ``i``.
+    def sensor_rows(self, i: int) -> tuple[int, int]:
+        """Indices ``(altitude row, attitude row)`` used for frame index ``i``.
 
         Spec rule: the row at the frame time, else the latest row before it;
-        that row must be at most 0.05 s old.
+        that row must be at most 0.05 s old. An older row only promises the
+        value at its own time (see :func:`ivpose.estimator.sensor_prior_box`).
         """
         t = float(self.frame_t[i])
         k_alt = _sensor_row(self.altitude[:, 0], t)
@@ -150,6 +151,14 @@ class Dataset:
         if k_alt is None or k_att is None:
             which = "altitude" if k_alt is None else "attitude"
             raise DatasetError(f"frame index {i} (t={t!r}): no {which} row within 0.05 s")
+        return k_alt, k_att
+
+    def sensor_prior(self, i: int) -> tuple[float, float, float]:
+        """Measured ``(z, roll, pitch)`` of the rows used for frame index ``i``.
+
+        The values of :meth:`sensor_rows`, as measured at the rows' own times.
+        """
+        k_alt, k_att = self.sensor_rows(i)
         z = float(self.altitude[k_alt, 1])
         return z, float(self.attitude[k_att, 1]), float(self.attitude[k_att, 2])
 

@@ -8,17 +8,21 @@ Read it like a filter::
 
 The state is a box (the hull of the last pose domain) and its time. At an
 image epoch the prior box comes from that epoch's altitude and attitude
-rows (± bounds, x and y unbounded, yaw free); unless the estimator is
-restarting, it is intersected with the domain predicted by guaranteed
-integration of the kinematics; the frame solver then computes the outer
-subpaving. An empty subpaving means the measurements are inconsistent with
-their bounds: the epoch is a ``fault`` and, by the paper's rule, the next
-image epoch restarts from its prior alone.
+rows (± bounds, x and y unbounded, yaw free; a row older than the frame is
+propagated to the frame time, :func:`sensor_prior_box`); unless the
+estimator is restarting, it is intersected with the domain predicted by
+guaranteed integration of the kinematics; the frame solver then computes
+the outer subpaving. An empty subpaving means the measurements are
+inconsistent with their bounds: the epoch is a ``fault`` and, by the
+paper's rule, the next image epoch restarts from its prior alone.
 
-Angles are sets of reals: a yaw interval may extend past ±π. The prior's
-yaw is any angle, so it constrains nothing once a predicted yaw interval
-narrower than 2π exists. Yaw intervals are shifted by multiples of 2π to
-keep their centre in [-π, π) (the spec's containment rule is modulo 2π).
+Angles are sets of reals: an interval may extend past ±π and contains an
+angle when it contains one of its representatives ``a + 2kπ`` (the spec's
+rule). Roll, pitch and yaw intervals are intersected modulo 2π
+(:func:`ivpose.angles.intersect`); the prior's yaw is any angle, so it
+constrains nothing once a predicted yaw interval narrower than 2π exists.
+Angle intervals are shifted by outward-rounded multiples of 2π to keep
+their centre in [-π, π) (:func:`recentre_angles`).
 
 Fault policies (``EstimatorConfig.fault_policy``): ``restart`` (the paper's,
 default) and ``retry`` as above; ``relax`` and ``strict-prediction`` solve
@@ -36,15 +40,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import angles
 from .contractors import FrameData
-from .dataset import Dataset
+from .dataset import SENSOR_MAX_AGE, Dataset
 from .paving import DEFAULT_EPS, Subpaving
 from .predict import Predictor
 from .results import Epoch
 from .robust import RELAXED_EPS_FACTOR, RobustResult, solve_frame_relaxed, solve_robust_data
 from .solver import prior_box, solve_frame
 
-YAW = 5
+Z, ROLL, PITCH, YAW = 2, 3, 4, 5
+ANGLES = (ROLL, PITCH, YAW)
 TWO_PI = 2.0 * math.pi
 FAULT_POLICIES = ("restart", "retry", "relax", "strict-prediction")
 #: Policies solved with the q-relaxed solver (extension columns, docs/robustness.md).
@@ -117,15 +123,106 @@ class EstimatorConfig:
             raise ValueError("predict_rate must be >= 0")
 
 
-def recentre_yaw(lo: np.ndarray, hi: np.ndarray) -> None:
-    """Shift the yaw interval by 2kπ so that its centre lies in [-π, π) (in place)."""
-    if not (np.isfinite(lo[YAW]) and np.isfinite(hi[YAW])):
-        return
-    k = math.floor((0.5 * (lo[YAW] + hi[YAW]) + math.pi) / TWO_PI)
-    if k:
-        # k*2π is inexact: widen by one ulp each side so no angle is lost
-        lo[YAW] = np.nextafter(lo[YAW] - k * TWO_PI, -np.inf)
-        hi[YAW] = np.nextafter(hi[YAW] - k * TWO_PI, np.inf)
+def recentre_angles(lo: np.ndarray, hi: np.ndarray) -> None:
+    """Shift roll, pitch and yaw by 2kπ each so that their centres lie in [-π, π) (in place).
+
+    The shifts are outward-rounded enclosures of 2kπ (:func:`ivpose.angles.recentre`).
+    """
+    for c in ANGLES:
+        lo[c], hi[c] = angles.recentre(float(lo[c]), float(hi[c]))
+
+
+def intersect_angles(
+    a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Box ``[a] ∩ [b]``, roll, pitch and yaw modulo 2π (in ``[a]``'s representative).
+
+    Positions are intersected as reals; each angle with
+    :func:`ivpose.angles.intersect` (an angle interval holding every angle
+    stands for no constraint). Empty coordinates have ``lo > hi``.
+    """
+    lo = np.maximum(a_lo, b_lo)
+    hi = np.minimum(a_hi, b_hi)
+    for c in ANGLES:
+        lo[c], hi[c] = angles.intersect(
+            float(a_lo[c]), float(a_hi[c]), float(b_lo[c]), float(b_hi[c])
+        )
+    return lo, hi
+
+
+def sensor_prior_box(ds: Dataset, i: int, predictor: Predictor) -> tuple[np.ndarray, np.ndarray]:
+    """Prior box at the time of frame index ``i`` from its altitude and attitude rows.
+
+    The rows are those of the spec rule (:meth:`ivpose.dataset.Dataset.sensor_rows`):
+    at the frame time, else the latest before it, at most 0.05 s old. A row
+    at the frame time gives its value ± bound (:func:`ivpose.solver.prior_box`),
+    exactly. An older row promises the value only at its own time, so its
+    box is carried to the frame time by guaranteed integration of the
+    kinematics with the velocity rows ± bounds (``predictor``). z', roll'
+    and pitch' do not depend on x, y or yaw, which start unbounded. The rows
+    are applied in time order, each intersected with the box propagated from
+    the earlier ones; when the attitude row is newer than a stale altitude
+    row, the latest attitude row at or before the altitude row (at most
+    0.05 s older) also bounds the tilt, hence z', in between.
+
+    A coordinate whose rows all precede the first velocity row (no motion
+    bound) is unknown: z unbounded, roll or pitch any angle (``[-π, π]``).
+
+    Parameters
+    ----------
+    ds : Dataset
+    i : int
+        Frame index.
+    predictor : Predictor
+        Guaranteed integration through ``ds.velocity`` with its bounds.
+
+    Returns
+    -------
+    lo, hi : ndarray (6,)
+        x, y unbounded and yaw any angle, as :func:`~ivpose.solver.prior_box`.
+    """
+    t = float(ds.frame_t[i])
+    b = ds.bounds
+    k_alt, k_att = ds.sensor_rows(i)
+    t_alt, z = (float(v) for v in ds.altitude[k_alt, :2])
+    t_att, roll, pitch = (float(v) for v in ds.attitude[k_att, :3])
+    lo, hi = prior_box(z, roll, pitch, b.altitude, b.attitude)
+    if t_alt == t and t_att == t:
+        return lo, hi
+    rows = [(t_alt, (Z,), lo, hi), (t_att, (ROLL, PITCH), lo, hi)]
+    if t_alt < t_att:
+        k = int(np.searchsorted(ds.attitude[:, 0], t_alt, side="right")) - 1
+        if k >= 0 and t_alt - ds.attitude[k, 0] <= SENSOR_MAX_AGE:
+            _, r, p = ds.attitude[k, :3]
+            r_lo, r_hi = prior_box(z, r, p, b.altitude, b.attitude)
+            rows.append((float(ds.attitude[k, 0]), (ROLL, PITCH), r_lo, r_hi))
+    q_lo, q_hi = np.full(6, -np.inf), np.full(6, np.inf)
+    t_q = None
+    for t_row, coords, r_lo, r_hi in sorted(rows, key=lambda row: row[0]):
+        if t_row < predictor.times[0]:
+            continue  # no velocity row bounds the motion since: the row cannot be carried
+        if t_q is not None and t_row > t_q:
+            q_lo, q_hi = predictor.propagate(q_lo, q_hi, t_q, t_row)
+        t_q = t_row
+        q_lo, q_hi = intersect_angles(q_lo, q_hi, *_only(coords, r_lo, r_hi))
+    if t_q is not None and t > t_q:
+        q_lo, q_hi = predictor.propagate(q_lo, q_hi, t_q, t)
+    for t_row, coords, _, _ in rows[:2]:
+        if t_row == t:
+            continue  # measured at the frame time: the row's own box
+        for c in coords:
+            lo[c], hi[c] = q_lo[c], q_hi[c]
+            if c != Z and angles.covers_circle(lo[c], hi[c]):
+                lo[c], hi[c] = lo[YAW], hi[YAW]  # any angle, as the prior's yaw
+    return lo, hi
+
+
+def _only(coords: tuple[int, ...], lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``[lo, hi]`` on ``coords``, unbounded elsewhere."""
+    o_lo, o_hi = np.full(6, -np.inf), np.full(6, np.inf)
+    idx = list(coords)
+    o_lo[idx], o_hi[idx] = lo[idx], hi[idx]
+    return o_lo, o_hi
 
 
 def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
@@ -179,7 +276,7 @@ class Estimator:
         """Propagate the domain to time ``t``; a ``predict`` epoch, or None if unknown."""
         if not self.has_domain or not self.config.use_prediction:
             return None
-        self._propagate_to(t)
+        self.propagate_to(t)
         return Epoch(
             t=t,
             frame=None,
@@ -200,12 +297,12 @@ class Estimator:
             return self._update_robust(i)
         t = float(ds.frame_t[i])
         ids, uv = ds.detections[i]
-        p_lo, p_hi = self._prior(i)
+        p_lo, p_hi = self.prior(i)
         start_lo, start_hi = p_lo, p_hi
         from_prediction = self.has_domain and cfg.use_prediction
         if from_prediction:
-            self._propagate_to(t)
-            start_lo, start_hi = self._intersect_prior(p_lo, p_hi)
+            self.propagate_to(t)
+            start_lo, start_hi = self.intersect_prior(p_lo, p_hi)
         paving = self._solve(ids, uv, start_lo, start_hi)
         if paving.is_empty and from_prediction and cfg.fault_policy == "retry":
             paving = self._solve(ids, uv, p_lo, p_hi)
@@ -215,7 +312,7 @@ class Estimator:
             extra = self._diagnose(ids, uv, start_lo, start_hi) if cfg.isolate else {}
             return Epoch(t, int(ds.frame_ids[i]), "image", "fault", len(ids), 0, extra=extra)
         lo, hi = paving.hull()
-        recentre_yaw(lo, hi)
+        recentre_angles(lo, hi)
         self.lo, self.hi, self.t = lo, hi, t
         return Epoch(
             t=t,
@@ -250,12 +347,12 @@ class Estimator:
         frame = int(ds.frame_ids[i])
         ids, uv = ds.detections[i]
         data = self._frame_data(ids, uv)
-        p_lo, p_hi = self._prior(i)
+        p_lo, p_hi = self.prior(i)
         start_lo, start_hi = p_lo, p_hi
         from_prediction = self.has_domain and cfg.use_prediction
         if from_prediction:
-            self._propagate_to(t)
-            start_lo, start_hi = self._intersect_prior(p_lo, p_hi)
+            self.propagate_to(t)
+            start_lo, start_hi = self.intersect_prior(p_lo, p_hi)
         res = self._robust(data, start_lo, start_hi, 0, cfg.q_max)
         reason = "inconsistent"
         if cfg.fault_policy == "strict-prediction" and from_prediction and res.q != 0:
@@ -271,7 +368,7 @@ class Estimator:
         if res.is_empty:
             return self._fault_epoch(t, frame, ids, res, reason)
         lo, hi = res.paving.hull()
-        recentre_yaw(lo, hi)
+        recentre_angles(lo, hi)
         self.lo, self.hi, self.t = lo, hi, t
         self.q_assumed += int(res.q)
         return Epoch(
@@ -337,28 +434,28 @@ class Estimator:
         b = self.ds.bounds
         return FrameData.build(self.ds.camera, pts, uv, b.pixel, b.landmark)
 
-    # -- helpers ---------------------------------------------------------------
+    # -- the starting box of an image epoch (also used by ivpose.track) --------
 
-    def _prior(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        z, roll, pitch = self.ds.sensor_prior(i)
-        b = self.ds.bounds
-        return prior_box(z, roll, pitch, b.altitude, b.attitude)
+    def prior(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Prior box at the time of frame index ``i`` (:func:`sensor_prior_box`)."""
+        return sensor_prior_box(self.ds, i, self.predictor)
 
-    def _propagate_to(self, t: float) -> None:
-        if self.t is not None and t > self.t:
+    def propagate_to(self, t: float) -> None:
+        """Propagate the current domain to time ``t`` (no-op if unknown or not later)."""
+        if self.has_domain and self.t is not None and t > self.t:
             self.lo, self.hi = self.predictor.propagate(self.lo, self.hi, self.t, t)
-            recentre_yaw(self.lo, self.hi)
+            recentre_angles(self.lo, self.hi)
             self.t = t
 
-    def _intersect_prior(self, p_lo: np.ndarray, p_hi: np.ndarray):
-        """Prior ∩ predicted domain; the prior's yaw constrains nothing (any angle)."""
-        lo = np.maximum(p_lo, self.lo)
-        hi = np.minimum(p_hi, self.hi)
-        if self.hi[YAW] - self.lo[YAW] < TWO_PI:
-            lo[YAW], hi[YAW] = self.lo[YAW], self.hi[YAW]
-        else:
-            lo[YAW], hi[YAW] = p_lo[YAW], p_hi[YAW]
-        return lo, hi
+    def intersect_prior(self, p_lo: np.ndarray, p_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted domain ∩ prior, angles modulo 2π (:func:`intersect_angles`).
+
+        The prior's yaw is any angle, so the predicted yaw is kept unless it
+        holds every angle itself.
+        """
+        return intersect_angles(self.lo, self.hi, p_lo, p_hi)
+
+    # -- helpers ---------------------------------------------------------------
 
     def _solve(self, ids: np.ndarray, uv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Subpaving:
         if np.any(lo > hi):

@@ -747,13 +747,13 @@ def _paving_t0(ds: Dataset, config: EstimatorConfig):
     the paper's figure; the estimator's hull-directed paving leaves interior
     boxes unsplit and would not show the shape of the domain.
     """
-    from ivpose.solver import prior_box, solve_frame
+    from ivpose.estimator import Estimator
+    from ivpose.solver import solve_frame
 
     ids, uv = ds.detections[0]
     index = {int(k): j for j, k in enumerate(ds.landmark_ids)}
     pts = ds.landmarks[[index[int(k)] for k in ids]] if len(ids) else np.empty((0, 3))
-    z, roll, pitch = ds.sensor_prior(0)
-    lo, hi = prior_box(z, roll, pitch, ds.bounds.altitude, ds.bounds.attitude)
+    lo, hi = Estimator(ds, config).prior(0)
     return solve_frame(
         ds.camera, pts, uv, lo, hi, ds.bounds, eps=config.eps, max_boxes=config.max_boxes,
         mode="full",

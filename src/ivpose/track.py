@@ -39,10 +39,9 @@ import cv2
 import numpy as np
 
 from .dataset import DETECTIONS, Dataset, DatasetError, csv_text, fmt_float, load_dataset
-from .estimator import TWO_PI, YAW, Estimator, EstimatorConfig, recentre_yaw
+from .estimator import Estimator, EstimatorConfig
 from .render import INDEX_HEADER, INDEX_NAME, true_landmarks
 from .results import Epoch
-from .solver import prior_box
 from .vision import AssociationConfig, DetectorConfig, associate, detect_squares
 
 
@@ -249,25 +248,14 @@ def _domain(est: Estimator, i: int) -> tuple[np.ndarray, np.ndarray, bool]:
 
     The estimator's domain is propagated to the frame time and stored back
     (so its ``update`` does not integrate again), then intersected with the
-    sensor prior exactly as the estimator does. Returns ``(lo, hi,
+    sensor prior by the estimator's own methods. Returns ``(lo, hi,
     from_prior)``.
     """
-    ds = est.ds
-    z, roll, pitch = ds.sensor_prior(i)
-    p_lo, p_hi = prior_box(z, roll, pitch, ds.bounds.altitude, ds.bounds.attitude)
+    p_lo, p_hi = est.prior(i)
     if not (est.has_domain and est.config.use_prediction):
         return p_lo, p_hi, True
-    t = float(ds.frame_t[i])
-    if est.t is not None and t > est.t:
-        lo, hi = est.predictor.propagate(est.lo, est.hi, est.t, t)
-        recentre_yaw(lo, hi)
-        est.lo, est.hi, est.t = lo, hi, t
-    lo = np.maximum(p_lo, est.lo)
-    hi = np.minimum(p_hi, est.hi)
-    if est.hi[YAW] - est.lo[YAW] < TWO_PI:
-        lo[YAW], hi[YAW] = est.lo[YAW], est.hi[YAW]
-    else:
-        lo[YAW], hi[YAW] = p_lo[YAW], p_hi[YAW]
+    est.propagate_to(float(est.ds.frame_t[i]))
+    lo, hi = est.intersect_prior(p_lo, p_hi)
     if np.any(lo > hi):  # prediction and prior disagree: the update will be a fault
         return p_lo, p_hi, True
     return lo, hi, False
