@@ -93,6 +93,8 @@ def _imports(module: str, path: Path, modules: dict[str, Path]) -> set[str]:
 
 def _layer(module: str) -> str | None:
     parts = module.split(".")
+    if parts[1:] == ["__main__"]:  # ``python -m ivpose`` is the command line
+        return "cli"
     return parts[1] if len(parts) > 1 else None
 
 

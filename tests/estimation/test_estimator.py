@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tracemalloc
 
@@ -11,15 +12,32 @@ import pytest
 from ivpose.estimation.estimator import (
     Estimator,
     EstimatorConfig,
+    FlightFeed,
+    flight_epochs,
     point_estimate,
     predict_times,
-    recentre_yaw,
     run_flight,
 )
 from ivpose.estimation.frame import prior_box, solve_frame
-from ivpose.evaluation.score import score
-from ivpose.model.angles import angle_contained
+from ivpose.evaluation.score import contains, score
+from ivpose.model.angles import angle_contained, wrap_angle
+from ivpose.model.angles import recentre_box as recentre_angles
+from ivpose.model.measurements import Detections
 from ivpose.sim.simulate import simulate
+
+
+def _updates(ds, config, n):
+    """Statuses of the first ``n`` image epochs, fed one by one like a live system."""
+    est = Estimator.for_flight(ds, config)
+    feed = FlightFeed(ds, est)
+    out = []
+    for i in range(n):
+        t = float(ds.frame_t[i])
+        feed.until(t)
+        ids, uv = ds.detections[i]
+        out.append(est.update(t, Detections(ids, uv), int(ds.frame_ids[i])))
+    return out
+
 
 CLEAN_SECONDS = 12.0
 
@@ -133,8 +151,7 @@ def test_fault_restarts_from_prior():
     uv = uv.copy()
     uv[0] += 80.0  # far outside the bound: inconsistent with the others
     ds.detections[5] = (ids, uv)
-    est = Estimator(ds, EstimatorConfig(predict_rate=0))
-    statuses = [est.update(i).status for i in range(8)]
+    statuses = [e.status for e in _updates(ds, EstimatorConfig(predict_rate=0), 8)]
     assert statuses[5] == "fault"
     assert statuses[6] == "ok" and statuses[7] == "ok"
 
@@ -142,15 +159,58 @@ def test_fault_restarts_from_prior():
 def test_zero_detections_give_a_sound_unbounded_domain():
     ds = simulate("paper-clean", seed=2, duration=2.0)
     ds.detections[0] = (np.empty(0, int), np.empty((0, 2)))
-    est = Estimator(ds, EstimatorConfig(predict_rate=0))
-    e = est.update(0)
+    (e,) = _updates(ds, EstimatorConfig(predict_rate=0), 1)
     assert e.status == "ok"
     assert math.isinf(e.hi[0]) and e.estimate is None
     truth = ds.truth_at(e.t)
     assert np.all((e.lo[:3] <= truth[:3]) & (truth[:3] <= e.hi[:3]))
 
 
-def test_recentre_yaw_keeps_the_angle():
+def _roll_through_pi_flight():
+    """Zero errors, hovering, roll from π - 0.004 to π + 0.004 rad in 1 s (rows wrapped)."""
+    base = simulate("paper-clean", seed=0, duration=1.0)
+    t = np.round(np.arange(11) * 0.1, 10)
+    rate = 0.008
+    poses = np.tile(base.truth_at(0.0), (len(t), 1))
+    poses[:, 3] = math.pi - 0.004 + rate * t
+    poses[:, 4] = 0.0  # level pitch: roll' = wx exactly
+    detections = []
+    for pose in poses:
+        uv = base.camera.project(pose, base.landmarks)  # landmarks and pixels exact
+        seen = base.camera.in_image(uv, margin=5.0)
+        detections.append((base.landmark_ids[seen], uv[seen]))
+    zeros = np.zeros((len(t), 1))
+    velocity = np.hstack([t[:, None], zeros, zeros, zeros, zeros + rate, zeros, zeros])
+    return dataclasses.replace(
+        base,
+        frame_t=t,
+        frame_ids=np.arange(len(t)),
+        frame_t_text=None,
+        detections=detections,
+        attitude=np.column_stack([t, wrap_angle(poses[:, 3]), poses[:, 4]]),
+        altitude=np.column_stack([t, poses[:, 2]]),
+        velocity=velocity,
+        groundtruth=np.column_stack([t, poses[:, :3], wrap_angle(poses[:, 3:])]),
+        extras={},
+    )
+
+
+@pytest.mark.parametrize("policy", ["restart", "retry", "relax"])
+def test_roll_crossing_pi_is_consistent(policy):
+    """Issue 11 item 2: the prior ∩ prediction follows the modulo-2π rule for roll too."""
+    ds = _roll_through_pi_flight()
+    assert ds.attitude[4, 1] > 3.14 and ds.attitude[6, 1] < -3.14  # the rows wrap
+    assert all(len(ids) >= 4 for ids, _ in ds.detections)
+    epochs, stats = run_flight(ds, EstimatorConfig(fault_policy=policy, predict_rate=20))
+    assert stats.n_faults == 0
+    assert all(e.status == "ok" and contains(e.lo, e.hi, ds.truth_at(e.t)) for e in epochs)
+    for e in epochs:  # every angle interval kept centred in [-π, π)
+        assert np.all(-math.pi <= 0.5 * (e.lo[3:] + e.hi[3:])) and np.all(
+            0.5 * (e.lo[3:] + e.hi[3:]) < math.pi + 1e-12
+        )
+
+
+def test_recentre_angles_keeps_the_angle():
     rng = np.random.default_rng(0)
     for _ in range(200):
         c = rng.uniform(-40, 40)
@@ -159,7 +219,7 @@ def test_recentre_yaw_keeps_the_angle():
         hi = np.zeros(6)
         lo[5], hi[5] = c - w, c + w
         a = rng.uniform(c - w, c + w)
-        recentre_yaw(lo, hi)
+        recentre_angles(lo, hi)
         assert -math.pi <= 0.5 * (lo[5] + hi[5]) < math.pi + 1e-12
         assert angle_contained(lo[5], hi[5], a)
 
@@ -187,10 +247,9 @@ def test_memory_is_flat_in_the_number_of_epochs():
     ds = simulate("paper-clean", seed=4, duration=12.0)
 
     def peak(n_frames: int) -> int:
-        est = Estimator(ds, EstimatorConfig())
         tracemalloc.start()
         n = 0
-        for e in est.run():
+        for e in flight_epochs(ds, EstimatorConfig()):
             n += e.kind == "image"
             if n >= n_frames:
                 break
@@ -201,3 +260,21 @@ def test_memory_is_flat_in_the_number_of_epochs():
     peak(5)  # compile and warm caches first
     short, long = peak(20), peak(80)
     assert long < short * 1.5 + 200_000
+
+
+def test_live_estimator_keeps_only_the_rows_it_can_still_use():
+    """Sensor and velocity buffers stay bounded however long the flight (live use)."""
+    ds = simulate("paper-clean", seed=4, duration=12.0)
+    est = Estimator.for_flight(ds, EstimatorConfig(predict_rate=0))
+    feed = FlightFeed(ds, est)
+    sizes = []
+    for i in range(ds.n_frames):
+        t = float(ds.frame_t[i])
+        feed.until(t)
+        ids, uv = ds.detections[i]
+        assert est.update(t, Detections(ids, uv), int(ds.frame_ids[i])).status == "ok"
+        sizes.append((len(est.predictor.times), len(est.sensors.attitude.rows)))
+    rows_per_frame = len(ds.velocity) / ds.n_frames
+    assert len(ds.velocity) > 1000  # the flight has many more rows than the buffers keep
+    assert max(n for n, _ in sizes) < 4 * rows_per_frame + 40
+    assert max(n for _, n in sizes) < 4 * rows_per_frame + 40

@@ -42,7 +42,8 @@ from ivpose.evaluation.reference import (  # noqa: E402
 )
 from ivpose.model.camera import Camera  # noqa: E402
 from ivpose.sets.contractors import CtcFrame, FrameData, undistort_pixel_box  # noqa: E402
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving, outer_sivia  # noqa: E402
+from ivpose.sets.paving import DEFAULT_EPS, outer_sivia  # noqa: E402
+from ivpose.sets.subpaving import Subpaving
 
 COORDS = (0, 1, 5)  # x, y, yaw: the bisected coordinates
 REL_TOL = 0.03

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ivpose.sets.contractors import Contractor, CtcBox
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving, _choose_split, outer_sivia
+from ivpose.sets.paving import DEFAULT_EPS, _choose_split, outer_sivia
+from ivpose.sets.subpaving import Subpaving
 
 INF = np.inf
 

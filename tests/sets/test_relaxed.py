@@ -29,23 +29,22 @@ import pytest
 
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
 from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.estimation.relaxed import solve_frame_relaxed, solve_frame_robust, solve_robust_data
 from ivpose.evaluation.score import score, summarize
 from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.io.results import read_results, write_results
 from ivpose.model.camera import euler_zyx_to_matrix
 from ivpose.sets.contractors import FrameData
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving, outer_sivia
+from ivpose.sets.paving import DEFAULT_EPS, outer_sivia
 from ivpose.sets.relaxed import (
     CtcQFrame,
     contract_detection,
     inconsistent_detections,
     qinter_box,
     qrelaxed_once,
-    solve_frame_relaxed,
-    solve_frame_robust,
-    solve_robust_data,
     subset,
 )
+from ivpose.sets.subpaving import Subpaving
 from ivpose.sim.simulate import PAPER_CAMERA, paper_bounds, simulate
 
 #: Coarse precision for the many-frame tests (soundness does not depend on ε).

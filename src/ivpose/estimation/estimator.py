@@ -1,59 +1,96 @@
-"""The localization loop of the paper (Fig. 4): predict between images, invert at images.
+"""The localization loop of the paper (Fig. 4), as a streaming estimator.
 
-Read it like a filter::
+Read it like a filter (filterpy's ``predict()`` / ``update(z)``): measurements
+go in as arguments, guaranteed domains come out, no dataset needed::
 
-    est = Estimator(dataset)
-    for epoch in est.run():        # or, by hand:
-        ...                        # est.predict(t) -> Epoch ; est.update(i) -> Epoch
+    est = Estimator(camera, landmarks, bounds)
+    est.add(VelocityRow(t, v, w), AttitudeRow(t, roll, pitch), AltitudeRow(t, z))
+    epoch = est.predict(t)                        # a predict epoch (or None)
+    epoch = est.update(t, Detections(ids, uv))    # an image epoch: ok or fault
+
+Sensor rows are given as they arrive (:meth:`Estimator.add`); each epoch uses
+the rows it has, and the estimator forgets the rows no later epoch can use,
+so memory stays bounded over any flight. :func:`run_flight` is a thin loop
+that feeds a recorded :class:`~ivpose.model.flight.Dataset` through it.
 
 The state is a box (the hull of the last pose domain) and its time. At an
-image epoch the prior box comes from that epoch's altitude and attitude
-rows (± bounds, x and y unbounded, yaw free); unless the estimator is
-restarting, it is intersected with the domain predicted by guaranteed
-integration of the kinematics; the frame solver then computes the outer
-subpaving. An empty subpaving means the measurements are inconsistent with
-their bounds: the epoch is a ``fault`` and, by the paper's rule, the next
-image epoch restarts from its prior alone.
+image epoch the prior box comes from the altitude and attitude rows (± bounds,
+x and y unbounded, yaw free; a row older than the image is propagated to the
+image time, :func:`~ivpose.estimation.sensors.sensor_prior_box`); unless the
+estimator is restarting, it is intersected with the domain predicted by
+guaranteed integration of the kinematics; optional position fixes add a box
+contractor; the frame solver then computes the outer subpaving. An empty
+subpaving means the measurements are inconsistent with their bounds: the
+epoch is a ``fault`` and, by the paper's rule, the next image epoch restarts
+from its prior alone.
 
-Angles are sets of reals: a yaw interval may extend past ±π. The prior's
-yaw is any angle, so it constrains nothing once a predicted yaw interval
-narrower than 2π exists. Yaw intervals are shifted by multiples of 2π to
-keep their centre in [-π, π) (the spec's containment rule is modulo 2π).
+Angles are sets of reals: an interval may extend past ±π and contains an
+angle when it contains one of its representatives ``a + 2kπ`` (the spec's
+rule). Roll, pitch and yaw intervals are intersected modulo 2π
+(:func:`ivpose.model.angles.intersect_boxes`); the prior's yaw is any angle, so
+it constrains nothing once a predicted yaw interval narrower than 2π exists.
+Angle intervals are shifted by outward-rounded multiples of 2π to keep their
+centre in [-π, π) (:func:`ivpose.model.angles.recentre_box`).
 
-Fault policies (``EstimatorConfig.fault_policy``): ``restart`` (the paper's,
-default) and ``retry`` as above; ``relax`` and ``strict-prediction`` solve
-an inconsistent frame with the q-relaxed solver of :mod:`ivpose.sets.relaxed`
-(poses violating at most q detections, smallest q ≤ ``q_max``), report
-the detections proved faulty and an integrity flag (see
-docs/robustness.md).
+Fault policies (:class:`FaultPolicy`): ``restart`` (the paper's, default) and
+``retry`` as above; ``relax`` and ``strict-prediction`` solve an inconsistent
+frame with the q-relaxed solver (poses violating at most q detections,
+smallest q ≤ ``q_max``), report the detections proved faulty and an integrity
+flag (see docs/robustness.md).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
-from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.estimation.frame import FRAME_REL_TOL, solve_frame_data
 from ivpose.estimation.prediction import Predictor
-from ivpose.model.epoch import Epoch
-from ivpose.model.flight import Dataset
-from ivpose.sets.contractors import FrameData
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving
-from ivpose.sets.relaxed import (
+from ivpose.estimation.relaxed import (
     RELAXED_EPS_FACTOR,
     RobustResult,
     solve_frame_relaxed,
     solve_robust_data,
 )
+from ivpose.estimation.sensors import SensorRows
+from ivpose.model.angles import TWO_PI, intersect_boxes, recentre_box
+from ivpose.model.bounds import Bounds
+from ivpose.model.camera import Camera
+from ivpose.model.epoch import Epoch, EpochKind, EpochStatus
+from ivpose.model.flight import Dataset
+from ivpose.model.landmarks import Landmarks
+from ivpose.model.measurements import Detections, SensorRow, VelocityRow
+from ivpose.sets.contractors import Contractor, CtcBox, CtcFrame, FrameData
+from ivpose.sets.paving import DEFAULT_EPS
+from ivpose.sets.subpaving import Subpaving
 
-YAW = 5
-TWO_PI = 2.0 * math.pi
-FAULT_POLICIES = ("restart", "retry", "relax", "strict-prediction")
-#: Policies solved with the q-relaxed solver (extension columns, docs/robustness.md).
-ROBUST_POLICIES = ("relax", "strict-prediction")
+
+class FaultPolicy(str, Enum):
+    """What an image epoch does when its measurements are inconsistent (docs/robustness.md)."""
+
+    #: The paper's: a fault epoch, the next image epoch starts from its prior alone.
+    RESTART = "restart"
+    #: Re-solve the same epoch from its prior alone before declaring a fault.
+    RETRY = "retry"
+    #: Solve with the smallest q <= q_max violated detections (the prediction is kept).
+    RELAX = "relax"
+    #: Like relax, but a frame consistent alone and not with the prediction is a fault.
+    STRICT_PREDICTION = "strict-prediction"
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+    @property
+    def relaxed(self) -> bool:
+        """Whether the policy solves with the q-relaxed solver (extension columns)."""
+        return self in (FaultPolicy.RELAX, FaultPolicy.STRICT_PREDICTION)
+
+
 EMPTY_PAVING = Subpaving(np.empty((0, 6)), np.empty((0, 6)))
 
 
@@ -71,19 +108,10 @@ class EstimatorConfig:
         Propagate the domain between images (False: every image epoch is
         solved from its prior alone, the frame-by-frame soundness check).
     predict_rate : float
-        Rate (Hz) of the ``predict`` epochs emitted between images; 0 = none.
-    fault_policy : str
-        ``"restart"`` (the paper's): a fault epoch is reported and the next
-        image epoch starts from its prior alone. ``"retry"``: when the
-        predicted domain makes the frame inconsistent, solve the same
-        epoch again from its prior alone before declaring a fault.
-        ``"relax"``: an inconsistent frame is solved with the smallest
-        q ≤ ``q_max`` violated detections that makes it consistent (the
-        prediction is kept); a fault only beyond ``q_max``.
-        ``"strict-prediction"``: like ``relax`` for a frame inconsistent
-        by itself, but a frame consistent alone (at its own smallest q)
-        and inconsistent with the predicted domain is a fault, and the
-        next image epoch restarts from its prior.
+        Rate (Hz) of the ``predict`` epochs :func:`run_flight` emits between
+        images; 0 = none.
+    fault_policy : FaultPolicy
+        See :class:`FaultPolicy` (plain strings are accepted).
     max_step : float
         Largest integration step of the guaranteed prediction (s).
     q_max : int
@@ -94,7 +122,7 @@ class EstimatorConfig:
         search to name the faulty detections (diagnostic columns only, the
         domains are unchanged). Always on for the relaxed policies.
     hull_relax : float
-        Paver setting traded for speed (see :func:`ivpose.estimation.frame.solve_frame`):
+        Paver setting traded for speed (see :func:`ivpose.sets.paving.pave`):
         1 = the exact OuterSIVIA hull at ε (default), 2 = about 1.3x faster
         with hulls a few percent wider.
     """
@@ -103,7 +131,7 @@ class EstimatorConfig:
     max_boxes: int = 20000
     use_prediction: bool = True
     predict_rate: float = 50.0
-    fault_policy: str = "restart"
+    fault_policy: FaultPolicy = FaultPolicy.RESTART
     max_step: float = 0.02
     q_max: int = 2
     isolate: bool = False
@@ -113,24 +141,16 @@ class EstimatorConfig:
         if not self.hull_relax >= 1.0:
             raise ValueError("hull_relax must be >= 1")
         self.eps = np.asarray(self.eps, float).reshape(6)
-        if self.fault_policy not in FAULT_POLICIES:
-            raise ValueError(f"fault_policy must be one of {FAULT_POLICIES}")
+        try:
+            self.fault_policy = FaultPolicy(self.fault_policy)
+        except ValueError:
+            names = ", ".join(p.value for p in FaultPolicy)
+            raise ValueError(f"fault_policy must be one of {names}") from None
         if int(self.q_max) != self.q_max or self.q_max < 0:
             raise ValueError("q_max must be an integer >= 0")
         self.q_max = int(self.q_max)
         if self.predict_rate < 0:
             raise ValueError("predict_rate must be >= 0")
-
-
-def recentre_yaw(lo: np.ndarray, hi: np.ndarray) -> None:
-    """Shift the yaw interval by 2kπ so that its centre lies in [-π, π) (in place)."""
-    if not (np.isfinite(lo[YAW]) and np.isfinite(hi[YAW])):
-        return
-    k = math.floor((0.5 * (lo[YAW] + hi[YAW]) + math.pi) / TWO_PI)
-    if k:
-        # k*2π is inexact: widen by one ulp each side so no angle is lost
-        lo[YAW] = np.nextafter(lo[YAW] - k * TWO_PI, -np.inf)
-        hi[YAW] = np.nextafter(hi[YAW] - k * TWO_PI, np.inf)
 
 
 def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
@@ -143,29 +163,66 @@ def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
 
 
 class Estimator:
-    """Guaranteed pose domain over a flight: ``predict`` between images, ``update`` at images.
+    """Guaranteed pose domain, live: ``add`` sensor rows, ``predict`` and ``update``.
 
     Parameters
     ----------
-    dataset : Dataset
-        Camera, landmarks, bounds and sensor streams (ground truth unused).
+    camera : Camera
+        Intrinsics, distortion and mounting.
+    landmarks : Landmarks
+        World positions by id (:attr:`ivpose.model.flight.Dataset.landmark_map`).
+    bounds : Bounds
+        Error bounds of every measurement.
     config : EstimatorConfig, optional
     """
 
-    def __init__(self, dataset: Dataset, config: EstimatorConfig | None = None):
-        self.ds = dataset
+    def __init__(
+        self,
+        camera: Camera,
+        landmarks: Landmarks,
+        bounds: Bounds,
+        config: EstimatorConfig | None = None,
+    ) -> None:
+        self.camera = camera
+        self.landmarks = landmarks
+        self.bounds = bounds
         self.config = config or EstimatorConfig()
-        b = dataset.bounds
-        self.predictor = Predictor(
-            dataset.velocity, b.velocity, b.angular_rate, max_step=self.config.max_step
-        )
-        self._lm_index = {int(lid): k for k, lid in enumerate(dataset.landmark_ids)}
+        self.predictor: Predictor | None = None
+        self.sensors = SensorRows(bounds)
         self.lo: np.ndarray | None = None  # current domain (hull), None when unknown
         self.hi: np.ndarray | None = None
         self.t: float | None = None
         self.last_paving: Subpaving | None = None
         #: Detections assumed faulty by relaxed epochs since the last restart.
         self.q_assumed = 0
+
+    @classmethod
+    def for_flight(cls, flight: Dataset, config: EstimatorConfig | None = None) -> Estimator:
+        """An estimator with a recorded flight's camera, landmarks and bounds (no rows yet)."""
+        return cls(flight.camera, flight.landmark_map, flight.bounds, config)
+
+    # -- measurements in ---------------------------------------------------------
+
+    def add(self, *rows: SensorRow) -> None:
+        """Sensor rows as they arrive (each kind in increasing time order)."""
+        for row in rows:
+            if isinstance(row, VelocityRow):
+                self.add_velocity(np.concatenate([[row.t], row.v, row.w]).reshape(1, 7))
+            else:
+                self.sensors.add(row)
+
+    def add_velocity(self, rows: np.ndarray) -> None:
+        """Velocity rows ``(m, 7)`` ``t, vx, vy, vz, wx, wy, wz`` (the ``velocity.csv`` layout)."""
+        rows = np.asarray(rows, float).reshape(-1, 7)
+        if rows.shape[0] == 0:
+            return
+        if self.predictor is None:
+            b = self.bounds
+            self.predictor = Predictor(
+                rows, b.velocity, b.angular_rate, max_step=self.config.max_step
+            )
+        else:
+            self.predictor.extend(rows)
 
     # -- state ---------------------------------------------------------------
 
@@ -184,128 +241,184 @@ class Estimator:
         """Propagate the domain to time ``t``; a ``predict`` epoch, or None if unknown."""
         if not self.has_domain or not self.config.use_prediction:
             return None
-        self._propagate_to(t)
+        self.propagate_to(t)
         return Epoch(
             t=t,
             frame=None,
-            kind="predict",
-            status="ok",
+            kind=EpochKind.PREDICT,
+            status=EpochStatus.OK,
             n_landmarks=0,
             n_boxes=1,
             lo=self.lo.copy(),
             hi=self.hi.copy(),
             estimate=point_estimate(self.lo, self.hi),
-            extra=self._integrity() if self.config.fault_policy in ROBUST_POLICIES else {},
+            extra=self._integrity() if self.config.fault_policy.relaxed else {},
         )
 
-    def update(self, i: int) -> Epoch:
-        """Set inversion at the image epoch of frame index ``i``."""
-        ds, cfg = self.ds, self.config
-        if cfg.fault_policy in ROBUST_POLICIES:
-            return self._update_robust(i)
-        t = float(ds.frame_t[i])
-        ids, uv = ds.detections[i]
-        p_lo, p_hi = self._prior(i)
-        start_lo, start_hi = p_lo, p_hi
+    def update(self, t: float, detections: Detections, frame: int | None = None) -> Epoch:
+        """Set inversion at an image epoch.
+
+        Parameters
+        ----------
+        t : float
+            Image time (s).
+        detections : Detections
+            Landmark ids and pixels of the image.
+        frame : int, optional
+            Frame number written in the epoch (``epochs.csv``'s ``frame``).
+        """
+        t = float(t)
+        start_lo, start_hi, p_lo, p_hi = self._start(t)
+        data = self._frame_data(detections)
+        if self.config.fault_policy.relaxed:
+            epoch = self._update_relaxed(t, frame, detections, data, start_lo, start_hi, p_lo, p_hi)
+        else:
+            epoch = self._update_strict(t, frame, detections, data, start_lo, start_hi, p_lo, p_hi)
+        self._forget(t)
+        return epoch
+
+    # -- the starting box of an image epoch (also used by ivpose.vision.track) ----
+
+    def prior(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Prior box at ``t`` from the sensor rows (:meth:`SensorRows.prior`)."""
+        return self.sensors.prior(t, self.predictor)
+
+    def domain(self, t: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The box an image epoch at ``t`` starts from, and whether it is the prior alone.
+
+        The current domain propagated to ``t`` (the state advances, so a
+        following :meth:`update` does not integrate again), intersected with
+        the prior; the prior alone at the start, after a fault and without
+        prediction. An empty intersection (the prediction contradicts the
+        prior) is returned as is: the update will be a fault.
+        """
+        lo, hi, p_lo, _ = self._start(t)
+        return lo, hi, lo is p_lo
+
+    def _start(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Starting box and prior box of an image epoch at ``t`` (the same arrays: prior alone)."""
+        p_lo, p_hi = self.prior(t)
+        if not (self.has_domain and self.config.use_prediction):
+            return p_lo, p_hi, p_lo, p_hi
+        self.propagate_to(t)
+        lo, hi = intersect_boxes(self.lo, self.hi, p_lo, p_hi)
+        return lo, hi, p_lo, p_hi
+
+    def propagate_to(self, t: float) -> None:
+        """Propagate the current domain to time ``t`` (no-op if unknown or not later)."""
+        if self.has_domain and self.t is not None and t > self.t:
+            if self.predictor is None:
+                raise ValueError(f"no velocity row to propagate the domain to t={t!r}")
+            self.lo, self.hi = self.predictor.propagate(self.lo, self.hi, self.t, t)
+            recentre_box(self.lo, self.hi)
+            self.t = t
+
+    # -- image epochs ------------------------------------------------------------
+
+    def _update_strict(self, t, frame, dets, data, start_lo, start_hi, p_lo, p_hi) -> Epoch:
+        """Image epoch under ``restart`` or ``retry``."""
+        cfg = self.config
         from_prediction = self.has_domain and cfg.use_prediction
-        if from_prediction:
-            self._propagate_to(t)
-            start_lo, start_hi = self._intersect_prior(p_lo, p_hi)
-        paving = self._solve(ids, uv, start_lo, start_hi)
-        if paving.is_empty and from_prediction and cfg.fault_policy == "retry":
-            paving = self._solve(ids, uv, p_lo, p_hi)
+        ctc = self._contractor(t, data)
+        paving = self._solve(ctc, start_lo, start_hi)
+        if paving.is_empty and from_prediction and cfg.fault_policy is FaultPolicy.RETRY:
+            paving = self._solve(ctc, p_lo, p_hi)
         self.last_paving = paving
         if paving.is_empty:
             self.reset()
-            extra = self._diagnose(ids, uv, start_lo, start_hi) if cfg.isolate else {}
-            return Epoch(t, int(ds.frame_ids[i]), "image", "fault", len(ids), 0, extra=extra)
+            extra = self._diagnose(data, dets, start_lo, start_hi) if cfg.isolate else {}
+            return Epoch(t, frame, EpochKind.IMAGE, EpochStatus.FAULT, len(dets), 0, extra=extra)
         lo, hi = paving.hull()
-        recentre_yaw(lo, hi)
+        recentre_box(lo, hi)
         self.lo, self.hi, self.t = lo, hi, t
-        return Epoch(
-            t=t,
-            frame=int(ds.frame_ids[i]),
-            kind="image",
-            status="ok",
-            n_landmarks=len(ids),
-            n_boxes=paving.n_boxes,
-            lo=lo.copy(),
-            hi=hi.copy(),
-            estimate=point_estimate(lo, hi),
-            extra={},
-        )
+        return self._image_epoch(t, frame, len(dets), paving, {})
 
-    def run(self) -> Iterator[Epoch]:
-        """All epochs of the flight in time order (image and predict epochs)."""
-        ds, rate = self.ds, self.config.predict_rate
-        for i in range(ds.n_frames):
-            if i > 0 and rate > 0 and self.has_domain and self.config.use_prediction:
-                for t in predict_times(float(ds.frame_t[i - 1]), float(ds.frame_t[i]), rate):
-                    epoch = self.predict(t)
-                    if epoch is not None:
-                        yield epoch
-            yield self.update(i)
-
-    # -- relaxed policies (docs/robustness.md) ---------------------------------
-
-    def _update_robust(self, i: int) -> Epoch:
+    def _update_relaxed(self, t, frame, dets, data, start_lo, start_hi, p_lo, p_hi) -> Epoch:
         """Image epoch under ``relax`` or ``strict-prediction``."""
-        ds, cfg = self.ds, self.config
-        t = float(ds.frame_t[i])
-        frame = int(ds.frame_ids[i])
-        ids, uv = ds.detections[i]
-        data = self._frame_data(ids, uv)
-        p_lo, p_hi = self._prior(i)
-        start_lo, start_hi = p_lo, p_hi
+        cfg = self.config
         from_prediction = self.has_domain and cfg.use_prediction
-        if from_prediction:
-            self._propagate_to(t)
-            start_lo, start_hi = self._intersect_prior(p_lo, p_hi)
+        start_lo, start_hi = self._with_fixes(t, start_lo, start_hi)
         res = self._robust(data, start_lo, start_hi, 0, cfg.q_max)
         reason = "inconsistent"
-        if cfg.fault_policy == "strict-prediction" and from_prediction and res.q != 0:
+        strict = cfg.fault_policy is FaultPolicy.STRICT_PREDICTION
+        if strict and from_prediction and res.q != 0:
             # the prediction never justifies more relaxation than the frame alone
             # needs: a frame alone consistent with fewer violated detections than
             # with the prediction proves the prediction wrong (an earlier
             # undetected fault, or a fault of this frame that fits its prior)
             q_alone = cfg.q_max if res.q is None else res.q - 1
-            if self._consistent(data, p_lo, p_hi, q_alone):
+            if self._consistent(data, *self._with_fixes(t, p_lo, p_hi), q_alone):
                 reason = "prediction"
-                res = RobustResult(EMPTY_PAVING, None, np.zeros(len(ids), dtype=bool))
+                res = RobustResult(EMPTY_PAVING, None, np.zeros(len(dets), dtype=bool))
         self.last_paving = res.paving
         if res.is_empty:
-            return self._fault_epoch(t, frame, ids, res, reason)
+            self.reset()
+            self.last_paving = EMPTY_PAVING
+            extra = {**self._isolation(dets.ids, res), "fault": reason}
+            return Epoch(t, frame, EpochKind.IMAGE, EpochStatus.FAULT, len(dets), 0, extra=extra)
         lo, hi = res.paving.hull()
-        recentre_yaw(lo, hi)
+        recentre_box(lo, hi)
         self.lo, self.hi, self.t = lo, hi, t
         self.q_assumed += int(res.q)
+        extra = {**self._isolation(dets.ids, res), **self._integrity()}
+        return self._image_epoch(t, frame, len(dets) - res.n_isolated, res.paving, extra)
+
+    def _image_epoch(self, t, frame, n_used: int, paving: Subpaving, extra: dict) -> Epoch:
         return Epoch(
             t=t,
             frame=frame,
-            kind="image",
-            status="ok",
-            n_landmarks=len(ids) - res.n_isolated,
-            n_boxes=res.paving.n_boxes,
-            lo=lo.copy(),
-            hi=hi.copy(),
-            estimate=point_estimate(lo, hi),
-            extra={**self._isolation(ids, res), **self._integrity()},
+            kind=EpochKind.IMAGE,
+            status=EpochStatus.OK,
+            n_landmarks=n_used,
+            n_boxes=paving.n_boxes,
+            lo=self.lo.copy(),
+            hi=self.hi.copy(),
+            estimate=point_estimate(self.lo, self.hi),
+            extra=extra,
         )
 
-    def _fault_epoch(
-        self, t: float, frame: int, ids: np.ndarray, res: RobustResult, reason: str
-    ) -> Epoch:
-        """A fault row with the diagnosis columns; the domain is forgotten (restart)."""
-        self.reset()
-        self.last_paving = EMPTY_PAVING
-        extra = {**self._isolation(ids, res), "fault": reason}
-        return Epoch(t, frame, "image", "fault", len(ids), 0, extra=extra)
+    # -- constraints ---------------------------------------------------------------
+
+    def _frame_data(self, dets: Detections) -> FrameData:
+        """Constraint data of an image's detections (landmarks looked up by id)."""
+        b = self.bounds
+        points = self.landmarks.positions(dets.ids)
+        return FrameData.build(self.camera, points, dets.uv, b.pixel, b.landmark)
+
+    def _fix_box(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """Box of the position fixes at ``t`` (None without a usable fix)."""
+        return self.sensors.position_box(t, self.predictor)
+
+    def _contractor(self, t: float, data: FrameData) -> Contractor:
+        """The image's constraints: the frame contractor, ∩ the position-fix box if any."""
+        ctc: Contractor = CtcFrame(data, rel_tol=FRAME_REL_TOL)
+        fix = self._fix_box(t)
+        if fix is not None:
+            ctc = ctc & CtcBox(*fix)
+        return ctc
+
+    def _with_fixes(self, t: float, lo: np.ndarray, hi: np.ndarray):
+        """``[lo, hi]`` ∩ the position-fix box (the relaxed solvers take boxes)."""
+        fix = self._fix_box(t)
+        if fix is None:
+            return lo, hi
+        return np.maximum(lo, fix[0]), np.minimum(hi, fix[1])
+
+    def _solve(self, ctc: Contractor, lo: np.ndarray, hi: np.ndarray) -> Subpaving:
+        if np.any(lo > hi):
+            return EMPTY_PAVING
+        cfg = self.config
+        return solve_frame_data(ctc, lo, hi, cfg.eps, cfg.max_boxes, cfg.hull_relax)
+
+    # -- relaxed policies (docs/robustness.md) ---------------------------------
 
     def _robust(
         self, data: FrameData, lo: np.ndarray, hi: np.ndarray, q_min: int, q_max: int
     ) -> RobustResult:
         """Smallest q in ``[q_min, q_max]`` with a non-empty relaxed set, isolation, domain."""
         cfg = self.config
+        if np.any(lo > hi):
+            return RobustResult(EMPTY_PAVING, None, np.zeros(data.P.shape[0], dtype=bool))
         return solve_robust_data(
             data, lo, hi, q_max=q_max, q_min=q_min, eps=cfg.eps, max_boxes=cfg.max_boxes
         )
@@ -313,13 +426,15 @@ class Estimator:
     def _consistent(self, data: FrameData, lo: np.ndarray, hi: np.ndarray, q: int) -> bool:
         """Whether the q-relaxed set of the frame in ``[lo, hi]`` may be non-empty."""
         cfg = self.config
+        if np.any(lo > hi):
+            return False
         eps = cfg.eps if q == 0 else cfg.eps * RELAXED_EPS_FACTOR
         return not solve_frame_relaxed(data, lo, hi, q, eps, cfg.max_boxes).is_empty
 
-    def _diagnose(self, ids: np.ndarray, uv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> dict:
+    def _diagnose(self, data: FrameData, dets: Detections, lo, hi) -> dict:
         """Fault-row diagnosis for ``restart``/``retry`` with ``isolate`` (domain unused)."""
-        res = self._robust(self._frame_data(ids, uv), lo, hi, 1, self.config.q_max)
-        return {**self._isolation(ids, res), "fault": "inconsistent"}
+        res = self._robust(data, lo, hi, 1, self.config.q_max)
+        return {**self._isolation(dets.ids, res), "fault": "inconsistent"}
 
     @staticmethod
     def _isolation(ids: np.ndarray, res: RobustResult) -> dict:
@@ -332,58 +447,14 @@ class Estimator:
         flag = "nominal" if self.q_assumed == 0 else "conditional"
         return {"integrity": flag, "q_assumed": self.q_assumed}
 
-    def _frame_data(self, ids: np.ndarray, uv: np.ndarray) -> FrameData:
-        """Constraint data of a frame's detections (landmarks looked up by id)."""
-        pts = (
-            self.ds.landmarks[[self._lm_index[int(k)] for k in ids]]
-            if len(ids)
-            else np.empty((0, 3))
-        )
-        b = self.ds.bounds
-        return FrameData.build(self.ds.camera, pts, uv, b.pixel, b.landmark)
+    # -- bounded memory ------------------------------------------------------------
 
-    # -- helpers ---------------------------------------------------------------
-
-    def _prior(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        z, roll, pitch = self.ds.sensor_prior(i)
-        b = self.ds.bounds
-        return prior_box(z, roll, pitch, b.altitude, b.attitude)
-
-    def _propagate_to(self, t: float) -> None:
-        if self.t is not None and t > self.t:
-            self.lo, self.hi = self.predictor.propagate(self.lo, self.hi, self.t, t)
-            recentre_yaw(self.lo, self.hi)
-            self.t = t
-
-    def _intersect_prior(self, p_lo: np.ndarray, p_hi: np.ndarray):
-        """Prior ∩ predicted domain; the prior's yaw constrains nothing (any angle)."""
-        lo = np.maximum(p_lo, self.lo)
-        hi = np.minimum(p_hi, self.hi)
-        if self.hi[YAW] - self.lo[YAW] < TWO_PI:
-            lo[YAW], hi[YAW] = self.lo[YAW], self.hi[YAW]
-        else:
-            lo[YAW], hi[YAW] = p_lo[YAW], p_hi[YAW]
-        return lo, hi
-
-    def _solve(self, ids: np.ndarray, uv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Subpaving:
-        if np.any(lo > hi):
-            return Subpaving(np.empty((0, 6)), np.empty((0, 6)))
-        pts = (
-            self.ds.landmarks[[self._lm_index[int(k)] for k in ids]]
-            if len(ids)
-            else np.empty((0, 3))
-        )
-        return solve_frame(
-            self.ds.camera,
-            pts,
-            uv,
-            lo,
-            hi,
-            self.ds.bounds,
-            eps=self.config.eps,
-            max_boxes=self.config.max_boxes,
-            hull_relax=self.config.hull_relax,
-        )
+    def _forget(self, t: float) -> None:
+        """Drop the rows no epoch after ``t`` can use (state and sensor rows)."""
+        oldest = self.sensors.discard_before(t)
+        if self.predictor is not None:
+            keep_from = oldest if self.t is None else min(oldest, self.t)
+            self.predictor.discard_before(keep_from)
 
 
 def predict_times(t0: float, t1: float, rate: float) -> list[float]:
@@ -398,6 +469,57 @@ def predict_times(t0: float, t1: float, rate: float) -> list[float]:
     return times
 
 
+def flight_epochs(flight: Dataset, config: EstimatorConfig | None = None) -> Iterator[Epoch]:
+    """All epochs of a recorded flight in time order, fed to an :class:`Estimator`.
+
+    Before each epoch at time ``t`` the estimator receives the rows with
+    time ``<= t`` it has not seen, as a live system would; predict epochs
+    come at ``predict_rate`` between images.
+    """
+    est = Estimator.for_flight(flight, config)
+    cfg = est.config
+    feed = FlightFeed(flight, est)
+    for i in range(flight.n_frames):
+        t = float(flight.frame_t[i])
+        if i > 0 and cfg.predict_rate > 0 and est.has_domain and cfg.use_prediction:
+            for tp in predict_times(float(flight.frame_t[i - 1]), t, cfg.predict_rate):
+                feed.until(tp)
+                epoch = est.predict(tp)
+                if epoch is not None:
+                    yield epoch
+        feed.until(t)
+        ids, uv = flight.detections[i]
+        yield est.update(t, Detections(ids, uv), int(flight.frame_ids[i]))
+
+
+class FlightFeed:
+    """Hands a recorded flight's sensor rows to an estimator, up to a time, as they would arrive.
+
+    ``feed.until(t)`` gives the estimator every velocity, attitude and
+    altitude row with time ``<= t`` it has not been given yet.
+    """
+
+    def __init__(self, flight: Dataset, est: Estimator) -> None:
+        self.flight, self.est = flight, est
+        self.next = {"velocity": 0, "attitude": 0, "altitude": 0}
+
+    def until(self, t: float) -> None:
+        f, est = self.flight, self.est
+        for name, table in (
+            ("velocity", f.velocity),
+            ("attitude", f.attitude),
+            ("altitude", f.altitude),
+        ):
+            start = self.next[name]
+            stop = int(np.searchsorted(table[:, 0], t, side="right"))
+            if stop > start:
+                if name == "velocity":
+                    est.add_velocity(table[start:stop])
+                else:
+                    est.sensors.extend(name, table[start:stop])
+                self.next[name] = stop
+
+
 @dataclass
 class RunStats:
     """Counters of a run (for progress display and the summary's meta)."""
@@ -406,19 +528,18 @@ class RunStats:
     n_image: int = 0
     n_faults: int = 0
     wall_time: float = 0.0
-    solve_time: float = 0.0
 
 
 def run_flight(
-    dataset: Dataset,
+    flight: Dataset,
     config: EstimatorConfig | None = None,
-    on_epoch=None,
+    on_epoch: Callable[[Epoch, RunStats], None] | None = None,
 ) -> tuple[list[Epoch], RunStats]:
-    """Run the estimator over a whole dataset.
+    """Run the estimator over a whole recorded flight.
 
     Parameters
     ----------
-    dataset : Dataset
+    flight : Dataset
     config : EstimatorConfig, optional
     on_epoch : callable, optional
         Called as ``on_epoch(epoch, stats)`` after each epoch (progress bars).
@@ -429,18 +550,15 @@ def run_flight(
         In time order, one image epoch per frame.
     stats : RunStats
     """
-    import time
-
-    est = Estimator(dataset, config)
     stats = RunStats()
     epochs: list[Epoch] = []
     t0 = time.perf_counter()
-    for epoch in est.run():
+    for epoch in flight_epochs(flight, config):
         epochs.append(epoch)
         stats.n_epochs += 1
-        if epoch.kind == "image":
+        if epoch.kind is EpochKind.IMAGE:
             stats.n_image += 1
-            stats.n_faults += epoch.status == "fault"
+            stats.n_faults += epoch.status is EpochStatus.FAULT
         if on_epoch is not None:
             on_epoch(epoch, stats)
     stats.wall_time = time.perf_counter() - t0

@@ -7,8 +7,12 @@ import numpy as np
 from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
-from ivpose.sets.contractors import CtcFrame, FrameData
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
+from ivpose.sets.contractors import Contractor, CtcFrame, FrameData
+from ivpose.sets.paving import DEFAULT_EPS, pave
+from ivpose.sets.subpaving import Subpaving
+
+#: Fixpoint threshold of the frame contractor (relative shrink per sweep).
+FRAME_REL_TOL = 0.05
 
 
 def prior_box(
@@ -42,7 +46,7 @@ def solve_frame(
     bounds: ErrorBounds,
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
-    rel_tol: float = 0.05,
+    rel_tol: float = FRAME_REL_TOL,
     mode: str = "hull",
     contract_attitude: bool = False,
     hull_relax: float = 1.0,
@@ -74,9 +78,9 @@ def solve_frame(
         :class:`~ivpose.sets.contractors.CtcFrame`).
     mode : str
         ``"hull"`` (default): refine only the boxes that decide the hull
-        (:func:`~ivpose.sets.paving.hull_paving`, same hull, several times fewer
+        (:func:`~ivpose.sets.paving.pave`, same hull, several times fewer
         contractions); ``"full"``: OuterSIVIA to ε everywhere
-        (:func:`~ivpose.sets.paving.outer_sivia`), for plotting the paving.
+        (``pave(..., hull=False)``), for plotting the paving.
 
     Returns
     -------
@@ -86,9 +90,27 @@ def solve_frame(
     ensure_round_to_nearest()  # the error-free rounding needs it (codac changes it)
     data = FrameData.build(camera, landmarks_w, uv, bounds.pixel, bounds.landmark)
     ctc = CtcFrame(data, rel_tol=rel_tol, contract_attitude=contract_attitude)
+    if mode not in ("hull", "full"):
+        raise ValueError(f"mode must be 'hull' or 'full', got {mode!r}")
     eps = DEFAULT_EPS if eps is None else eps
-    if mode == "hull":
-        return hull_paving(ctc, prior_lo, prior_hi, eps, max_boxes, relax=hull_relax)
-    if mode == "full":
-        return outer_sivia(ctc, prior_lo, prior_hi, eps, max_boxes)
-    raise ValueError(f"mode must be 'hull' or 'full', got {mode!r}")
+    x = (prior_lo, prior_hi)
+    return pave(x, ctc, eps, hull=mode == "hull", max_boxes=max_boxes, relax=hull_relax)
+
+
+def solve_frame_data(
+    ctc: Contractor,
+    prior_lo: np.ndarray,
+    prior_hi: np.ndarray,
+    eps: np.ndarray | None = None,
+    max_boxes: int = 20000,
+    hull_relax: float = 1.0,
+) -> Subpaving:
+    """The hull-directed paving of one image's contractor (the estimator's call).
+
+    ``ctc`` is the image's :class:`~ivpose.sets.contractors.CtcFrame`
+    (rel_tol :data:`FRAME_REL_TOL`), possibly ``&`` box contractors such as
+    a position fix.
+    """
+    ensure_round_to_nearest()
+    eps = DEFAULT_EPS if eps is None else eps
+    return pave((prior_lo, prior_hi), ctc, eps, max_boxes=max_boxes, relax=hull_relax)

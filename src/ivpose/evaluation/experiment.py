@@ -749,13 +749,15 @@ def _paving_t0(ds: Dataset, config: EstimatorConfig):
     the paper's figure; the estimator's hull-directed paving leaves interior
     boxes unsplit and would not show the shape of the domain.
     """
-    from ivpose.estimation.frame import prior_box, solve_frame
+    from ivpose.estimation.estimator import Estimator, FlightFeed
+    from ivpose.estimation.frame import solve_frame
 
     ids, uv = ds.detections[0]
-    index = {int(k): j for j, k in enumerate(ds.landmark_ids)}
-    pts = ds.landmarks[[index[int(k)] for k in ids]] if len(ids) else np.empty((0, 3))
-    z, roll, pitch = ds.sensor_prior(0)
-    lo, hi = prior_box(z, roll, pitch, ds.bounds.altitude, ds.bounds.attitude)
+    t0 = float(ds.frame_t[0])
+    est = Estimator.for_flight(ds, config)
+    FlightFeed(ds, est).until(t0)
+    lo, hi = est.prior(t0)
+    pts = ds.landmark_map.positions(ids)
     return solve_frame(
         ds.camera, pts, uv, lo, hi, ds.bounds, eps=config.eps, max_boxes=config.max_boxes,
         mode="full",

@@ -59,7 +59,8 @@ import numpy as np
 
 from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving
+from ivpose.sets.paving import DEFAULT_EPS
+from ivpose.sets.subpaving import Subpaving
 
 try:  # codac is a test dependency, not a runtime one
     import codac

@@ -3,6 +3,17 @@
 An angle interval ``[lo, hi]`` (``lo <= hi``, possibly past ±π) contains the
 angle ``a`` when ``a + 2kπ ∈ [lo, hi]`` for some integer ``k``
 (shared/spec/dataset.md, "Angles as intervals").
+
+Scalar helpers on one angle interval, which never lose an angle under that
+rule: :func:`two_k_pi` (outward enclosure of ``2kπ``), :func:`shift`,
+:func:`recentre` (the same set with its centre in ``[-π, π)``),
+:func:`covers_circle` and :func:`intersect`; and their pose-box forms
+:func:`intersect_boxes`, :func:`recentre_box`. ``2π`` is not a double: it lies
+strictly between the consecutive doubles ``TWO_PI_LO = fl(2π)`` (``2.45e-16``
+short) and ``TWO_PI_HI``, so ``2kπ`` is enclosed by ``k·[TWO_PI_LO, TWO_PI_HI]``
+multiplied with directed rounding (:mod:`ivpose.interval.rounding`). Scalar
+Python on purpose: these run a few times per image epoch, on the estimator's
+state.
 """
 
 from __future__ import annotations
@@ -10,6 +21,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ivpose.interval.core import TWO_PI_HI, TWO_PI_LO
+from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.rounding import add_down, add_up, mul_down, mul_up
 
 #: Indices of the pose coordinates ``q = (x, y, z, roll, pitch, yaw)``.
 X, Y, Z, ROLL, PITCH, YAW = range(6)
@@ -57,3 +72,113 @@ def pose_contained(lo: np.ndarray, hi: np.ndarray, pose: np.ndarray) -> np.ndarr
     pos = np.all((lo[..., :3] <= pose[..., :3]) & (pose[..., :3] <= hi[..., :3]), axis=-1)
     ang = np.all(angle_contained(lo[..., 3:], hi[..., 3:], pose[..., 3:]), axis=-1)
     return np.asarray(pos & ang)
+
+
+EMPTY = (math.inf, -math.inf)
+#: Beyond this magnitude the number of turns ``x / 2π`` is not computed reliably.
+_MAX_TURN_ARG = 2.0**50
+
+
+def two_k_pi(k: int) -> tuple[float, float]:
+    """Outward enclosure ``[lo, hi]`` of ``2kπ`` (``(0, 0)`` for ``k = 0``)."""
+    ensure_round_to_nearest()  # the directed rounding needs round-to-nearest
+    kf = float(k)
+    if not math.isfinite(kf) or kf != k or kf != math.floor(kf):
+        raise ValueError(f"k must be an integer exactly representable as a float, got {k!r}")
+    k = kf
+    if k >= 0.0:
+        return mul_down(k, TWO_PI_LO), mul_up(k, TWO_PI_HI)
+    return mul_down(k, TWO_PI_HI), mul_up(k, TWO_PI_LO)
+
+
+def shift(lo: float, hi: float, k: int) -> tuple[float, float]:
+    """Enclosure of ``[lo, hi] + 2kπ`` (outward rounded; unchanged for ``k = 0``)."""
+    if k == 0:
+        return lo, hi
+    s_lo, s_hi = two_k_pi(k)
+    return add_down(lo, s_lo), add_up(hi, s_hi)
+
+
+def recentre(lo: float, hi: float) -> tuple[float, float]:
+    """The set ``[lo, hi]`` shifted by ``2kπ`` so that its centre lies in ``[-π, π)``.
+
+    The shift is outward rounded, so the result holds every angle of the
+    input (modulo 2π). Intervals with an infinite bound are returned as is.
+    """
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return lo, hi
+    k = math.floor((0.5 * lo + 0.5 * hi + math.pi) / TWO_PI_LO)
+    return shift(lo, hi, -k)
+
+
+def covers_circle(lo: float, hi: float) -> bool:
+    """Whether ``[lo, hi]`` certainly holds every angle (its width is at least 2π)."""
+    ensure_round_to_nearest()
+    return lo <= hi and add_down(hi, -lo) >= TWO_PI_HI
+
+
+def intersect(a_lo: float, a_hi: float, b_lo: float, b_hi: float) -> tuple[float, float]:
+    """An interval holding every angle that lies in both ``[a]`` and ``[b]`` modulo 2π.
+
+    The result is the hull of the pieces ``[a] ∩ ([b] + 2kπ)`` over every
+    integer ``k`` (each shift outward rounded), so it lies in ``[a]``'s
+    representative. When ``[a]`` holds every angle the result is ``[b]``;
+    when only ``[b]`` does, ``[a]``. Either operand alone is always a sound
+    answer, and is returned where the number of turns cannot be computed
+    reliably (bounds beyond ``2**50``).
+
+    Parameters
+    ----------
+    a_lo, a_hi, b_lo, b_hi : float
+        Bounds (possibly infinite, not NaN); ``lo > hi`` is the empty set.
+
+    Returns
+    -------
+    lo, hi : float
+        ``(inf, -inf)`` when the two sets share no angle.
+    """
+    if a_lo > a_hi or b_lo > b_hi:
+        return EMPTY
+    if covers_circle(a_lo, a_hi):
+        return b_lo, b_hi
+    if covers_circle(b_lo, b_hi):
+        return a_lo, a_hi
+    # both are now finite and narrower than 2π plus a few ulps
+    if max(abs(a_lo), abs(a_hi), abs(b_lo), abs(b_hi)) > _MAX_TURN_ARG:
+        return a_lo, a_hi
+    # [b] + 2kπ meets [a] only for (a_lo - b_hi)/2π <= k <= (a_hi - b_lo)/2π; the
+    # quotients are within 0.1 of those reals here, so one more k each side suffices
+    k_first = math.ceil((a_lo - b_hi) / TWO_PI_LO) - 1
+    k_last = math.floor((a_hi - b_lo) / TWO_PI_LO) + 1
+    lo, hi = EMPTY
+    for k in range(k_first, k_last + 1):
+        s_lo, s_hi = shift(b_lo, b_hi, k)
+        p_lo, p_hi = max(a_lo, s_lo), min(a_hi, s_hi)
+        if p_lo <= p_hi:
+            lo, hi = min(lo, p_lo), max(hi, p_hi)
+    return lo, hi
+
+
+def intersect_boxes(
+    a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose box ``[a] ∩ [b]``, roll, pitch and yaw modulo 2π (in ``[a]``'s representative).
+
+    Positions are intersected as reals; each angle with :func:`intersect`
+    (an angle interval holding every angle stands for no constraint). Empty
+    coordinates have ``lo > hi``.
+    """
+    lo = np.maximum(a_lo, b_lo)
+    hi = np.minimum(a_hi, b_hi)
+    for c in ANGLES:
+        lo[c], hi[c] = intersect(float(a_lo[c]), float(a_hi[c]), float(b_lo[c]), float(b_hi[c]))
+    return lo, hi
+
+
+def recentre_box(lo: np.ndarray, hi: np.ndarray) -> None:
+    """Shift roll, pitch and yaw by 2kπ each so that their centres lie in [-π, π) (in place).
+
+    The shifts are outward-rounded enclosures of 2kπ (:func:`recentre`).
+    """
+    for c in ANGLES:
+        lo[c], hi[c] = recentre(float(lo[c]), float(hi[c]))

@@ -83,11 +83,13 @@ class Dataset:
         """World position ``(3,)`` of landmark ``lid`` (``KeyError`` if unknown)."""
         return self.landmark_map.positions([lid])[0].copy()
 
-    def sensor_prior(self, i: int) -> tuple[float, float, float]:
-        """Measured ``(z, roll, pitch)`` for frame index ``i``.
+    def sensor_rows(self, i: int) -> tuple[int, int]:
+        """Indices ``(altitude row, attitude row)`` the spec's rule uses for frame index ``i``.
 
-        Spec rule: the row at the frame time, else the latest row before it;
-        that row must be at most 0.05 s old.
+        The row at the frame time, else the latest row before it, at most
+        0.05 s old. An older row only promises the value at its own time (the
+        estimator carries it to the frame time,
+        :meth:`ivpose.estimation.sensors.SensorRows.prior`).
         """
         t = float(self.frame_t[i])
         k_alt = latest_row(self.altitude[:, 0], t)
@@ -95,6 +97,11 @@ class Dataset:
         if k_alt is None or k_att is None:
             which = "altitude" if k_alt is None else "attitude"
             raise ValueError(f"frame index {i} (t={t!r}): no {which} row within 0.05 s")
+        return k_alt, k_att
+
+    def sensor_prior(self, i: int) -> tuple[float, float, float]:
+        """Measured ``(z, roll, pitch)`` of the rows used for frame index ``i`` (at their times)."""
+        k_alt, k_att = self.sensor_rows(i)
         z = float(self.altitude[k_alt, 1])
         return z, float(self.attitude[k_att, 1]), float(self.attitude[k_att, 2])
 

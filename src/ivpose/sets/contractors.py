@@ -818,6 +818,18 @@ class CtcFrame(Contractor):
         self.use_bearing = use_bearing
         self.contract_attitude = contract_attitude
 
+    def hull_kernel_args(self) -> tuple:
+        """The arguments of the compiled hull paver (:func:`ivpose.sets.paving.pave`).
+
+        The fast path of the frame contractor: the paver runs the same
+        contraction as :meth:`__call__` inside one compiled loop (``q = 0``).
+        """
+        d = self.data
+        return (
+            d.P, d.AB, d.RAY, d.M, d.t_rc, self.rel_tol, self.max_sweeps, self.use_bearing,
+            self.contract_attitude, 0, 0,
+        )  # fmt: skip
+
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         d = self.data
         if d.P.shape[0] == 0:

@@ -18,94 +18,19 @@ paving stays an outer approximation, only less informative.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from ivpose.interval.fpu import ensure_round_to_nearest
-from ivpose.sets.contractors import Contractor, CtcFrame, contract_frame_batch
+from ivpose.sets.contractors import Contractor, CtcBox, CtcIntersection, contract_frame_batch
+from ivpose.sets.relaxed import contract_qrelaxed_batch
+from ivpose.sets.subpaving import Subpaving
 
 #: Default precision: 2 cm in x, y; z, roll, pitch not bisected; 0.5° in yaw.
 DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
 YAW = 5
 UNBOUNDED_YAW_SPLIT = np.pi / 2
-
-
-@dataclass
-class Subpaving:
-    """A union of boxes enclosing the feasible set.
-
-    Attributes
-    ----------
-    lo, hi : ndarray (n, dim)
-        The boxes; ``n == 0`` means the feasible set is empty.
-    n_contractions : int
-        Number of box contractions the paver performed.
-    truncated : bool
-        True when the box budget stopped bisection before ε was reached
-        (the result is still an outer approximation).
-    """
-
-    lo: np.ndarray
-    hi: np.ndarray
-    n_contractions: int = 0
-    truncated: bool = False
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def n_boxes(self) -> int:
-        return int(self.lo.shape[0])
-
-    @property
-    def is_empty(self) -> bool:
-        return self.n_boxes == 0
-
-    def hull(self) -> tuple[np.ndarray, np.ndarray]:
-        """Interval hull of the boxes (NaN arrays if empty)."""
-        if self.is_empty:
-            nan = np.full(self.lo.shape[1], np.nan)
-            return nan, nan.copy()
-        return self.lo.min(axis=0), self.hi.max(axis=0)
-
-    def contains(self, point: np.ndarray, angles: tuple[int, ...] = (3, 4, 5)) -> bool:
-        """Whether a point lies in some box of the paving.
-
-        Coordinates listed in ``angles`` follow the spec's rule: the angle
-        ``a`` is in ``[lo, hi]`` when ``a + 2kπ`` is, for some integer k.
-        """
-        p = np.broadcast_to(np.asarray(point, float), self.lo.shape).copy()
-        for k in angles:
-            if k < p.shape[1]:
-                # the representative of p[k] mod 2π closest above each box's lower bound
-                turns = np.ceil((self.lo[:, k] - p[:, k]) / (2 * np.pi))
-                p[:, k] = p[:, k] + np.where(np.isfinite(turns), turns, 0.0) * 2 * np.pi
-        return bool(np.any(np.all((self.lo <= p) & (p <= self.hi), axis=1)))
-
-    def projection(self, dims: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """2-D projection: (n, 2) lower and upper corners on ``dims`` (for plots)."""
-        i, j = dims
-        return self.lo[:, [i, j]], self.hi[:, [i, j]]
-
-    def components(self) -> list[np.ndarray]:
-        """Connected components (boxes that touch or overlap), as index arrays."""
-        n = self.n_boxes
-        parent = np.arange(n)
-
-        def find(a: int) -> int:
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            return a
-
-        for a in range(n):
-            touch = np.all((self.lo <= self.hi[a]) & (self.lo[a] <= self.hi), axis=1)
-            for b in np.nonzero(touch)[0]:
-                ra, rb = find(a), find(int(b))
-                if ra != rb:
-                    parent[rb] = ra
-        roots = np.array([find(a) for a in range(n)], dtype=int)
-        return [np.nonzero(roots == r)[0] for r in np.unique(roots)]
 
 
 def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray:
@@ -244,6 +169,21 @@ def _split_dims(lo, hi, eps):
 
 
 @njit(cache=True, error_model="numpy")
+def _contract_row(lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner):
+    """Contract box ``j`` in place with the frame contractor (``q = 0``) or its q-relaxation."""
+    if q == 0:
+        keep = contract_frame_batch(
+            lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude
+        )
+    else:
+        keep = contract_qrelaxed_batch(
+            lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, q, rel_tol, inner, sweeps,
+            bearing, attitude,
+        )  # fmt: skip
+    return keep[0]
+
+
+@njit(cache=True, error_model="numpy")
 def _hull_paver_kernel(
     prior_lo,
     prior_hi,
@@ -259,6 +199,8 @@ def _hull_paver_kernel(
     bearing,
     attitude,
     relax,
+    q,
+    inner_sweeps,
 ):
     """Refine, one box at a time, the box that is extreme in some hull direction.
 
@@ -277,11 +219,11 @@ def _hull_paver_kernel(
     final = np.zeros(cap, dtype=np.bool_)
     lo[0] = prior_lo
     hi[0] = prior_hi
-    keep = contract_frame_batch(
-        lo[:1], hi[:1], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude
+    keep = _contract_row(
+        lo, hi, 0, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner_sweeps
     )
     n_ctc = 1
-    if not keep[0]:
+    if not keep:
         return lo[:0], hi[:0], n_ctc, False
     n = 1
     final[0] = _split_dim(lo[0], hi[0], eps) < 0
@@ -298,8 +240,8 @@ def _hull_paver_kernel(
                     continue
                 # the direction is settled when the extreme box is narrower than ε
                 # in k and than relax·ε in the other coordinates
-                for q in range(dim):
-                    eps_dir[q] = eps[q] if q == k else eps[q] * relax
+                for c in range(dim):
+                    eps_dir[c] = eps[c] if c == k else eps[c] * relax
                 s = _split_dim(lo[j], hi[j], eps_dir)
                 if s < 0:
                     continue
@@ -312,37 +254,19 @@ def _hull_paver_kernel(
                 hi[n] = hi[j]
                 hi[j, s] = mid
                 lo[n, s] = mid
-                ok = contract_frame_batch(
-                    lo[j : j + 1],
-                    hi[j : j + 1],
-                    P,
-                    AB,
-                    RAY,
-                    M,
-                    t_rc,
-                    rel_tol,
-                    sweeps,
-                    bearing,
-                    attitude,
-                )
-                ok2 = contract_frame_batch(
-                    lo[n : n + 1],
-                    hi[n : n + 1],
-                    P,
-                    AB,
-                    RAY,
-                    M,
-                    t_rc,
-                    rel_tol,
-                    sweeps,
-                    bearing,
-                    attitude,
-                )
+                ok = _contract_row(
+                    lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
+                    inner_sweeps,
+                )  # fmt: skip
+                ok2 = _contract_row(
+                    lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
+                    inner_sweeps,
+                )  # fmt: skip
                 n_ctc += 2
-                final[n] = ok2[0] and _split_dim(lo[n], hi[n], eps) < 0
-                if ok2[0]:
+                final[n] = ok2 and _split_dim(lo[n], hi[n], eps) < 0
+                if ok2:
                     n += 1
-                if ok[0]:
+                if ok:
                     final[j] = _split_dim(lo[j], hi[j], eps) < 0
                 else:
                     # remove j: move the last box into its slot
@@ -360,7 +284,7 @@ def _hull_paver_kernel(
 
 
 def hull_paving(
-    ctc: CtcFrame,
+    ctc: Contractor,
     prior_lo: np.ndarray,
     prior_hi: np.ndarray,
     eps: np.ndarray | None = None,
@@ -371,8 +295,8 @@ def hull_paving(
 
     Same hull as :func:`outer_sivia` at the same ε (up to the order of the
     splits), far fewer contractions; the boxes inside the hull are left
-    large. Use :func:`outer_sivia` when the shape of the paving matters (the
-    paper's Fig. 7), this one when only the hull is needed (the estimator).
+    large. ``ctc`` must provide ``hull_kernel_args()`` (the frame
+    contractors do); :func:`pave` chooses this paver when it can.
 
     ``relax > 1`` settles a hull direction as soon as its extreme box is
     narrower than ε along that direction and than ``relax·ε`` across it:
@@ -383,8 +307,8 @@ def hull_paving(
     if not relax >= 1.0:
         raise ValueError(f"relax must be >= 1, got {relax!r}")
     ensure_round_to_nearest()
-    d = ctc.data
-    if d.P.shape[0] == 0:
+    args = ctc.hull_kernel_args()
+    if args[0].shape[0] == 0:  # no detection: the prior is the domain
         lo = np.array(prior_lo, float).reshape(1, -1)
         hi = np.array(prior_hi, float).reshape(1, -1)
         return Subpaving(lo, hi, n_contractions=0)
@@ -393,15 +317,62 @@ def hull_paving(
         np.asarray(prior_hi, float),
         eps,
         int(max_boxes),
-        d.P,
-        d.AB,
-        d.RAY,
-        d.M,
-        d.t_rc,
-        ctc.rel_tol,
-        ctc.max_sweeps,
-        ctc.use_bearing,
-        ctc.contract_attitude,
+        *args[:9],
         float(relax),
+        *args[9:],
     )
     return Subpaving(lo, hi, n_contractions=int(n_ctc), truncated=bool(truncated))
+
+
+def pave(
+    x: tuple[np.ndarray, np.ndarray],
+    ctc: Contractor,
+    eps: np.ndarray | None = None,
+    *,
+    hull: bool = True,
+    max_boxes: int = 20000,
+    relax: float = 1.0,
+) -> Subpaving:
+    """Outer subpaving of the set of ``ctc`` inside the box ``x = (lo, hi)``.
+
+    The one entry point of the pavers, over any contractor (codac's
+    ``pave(x, ctc, eps)``):
+
+    - box contractors (:class:`~ivpose.sets.contractors.CtcBox`, e.g. a
+      position fix) in an intersection ``ctc1 & CtcBox(...)`` are folded into
+      ``x`` first (exact: contracting by a fixed box commutes with bisection);
+    - ``hull=True`` (default) refines only the boxes that decide the hull:
+      the compiled loop when the contractor provides ``hull_kernel_args()``
+      (the frame contractor and its q-relaxation), else OuterSIVIA, which
+      gives the same hull;
+    - ``hull=False``: OuterSIVIA to ε everywhere (the shape of the set).
+
+    Parameters
+    ----------
+    x : (ndarray, ndarray)
+        Lower and upper corners of the initial box (infinite bounds allowed).
+    ctc : Contractor
+    eps : ndarray, optional
+        Precision per coordinate (``inf``: never bisect); :data:`DEFAULT_EPS`.
+    hull, max_boxes, relax
+        As above; ``max_boxes`` bounds the contractions (sound truncation),
+        ``relax`` is the hull paver's setting (:func:`hull_paving`).
+    """
+    lo = np.array(x[0], float)
+    hi = np.array(x[1], float)
+    parts = ctc.parts if isinstance(ctc, CtcIntersection) else [ctc]
+    rest = []
+    for part in parts:
+        if isinstance(part, CtcBox):
+            np.maximum(lo, part.box_lo, out=lo)
+            np.minimum(hi, part.box_hi, out=hi)
+        else:
+            rest.append(part)
+    if np.any(lo > hi):
+        return Subpaving(np.empty((0, lo.size)), np.empty((0, lo.size)))
+    if not rest:
+        return Subpaving(lo.reshape(1, -1), hi.reshape(1, -1))
+    core = rest[0] if len(rest) == 1 else CtcIntersection(rest)
+    if hull and hasattr(core, "hull_kernel_args"):
+        return hull_paving(core, lo, hi, eps, max_boxes, relax=relax)
+    return outer_sivia(core, lo, hi, eps, max_boxes)

@@ -64,17 +64,13 @@ docs/robustness.md for the integrity flags of the estimator).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
 from ivpose.interval.fpu import ensure_round_to_nearest
-from ivpose.model.bounds import ErrorBounds
-from ivpose.model.camera import Camera
 from ivpose.sets.contractors import (
     Contractor,
-    CtcFrame,
     FrameData,
     _shrank,
     bearing_detection,
@@ -82,13 +78,10 @@ from ivpose.sets.contractors import (
     hc4_detection,
     new_scratch,
 )
-from ivpose.sets.paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
+from ivpose.sets.subpaving import Subpaving
 
 INF = math.inf
 POSE_DIM = 6
-#: The q-relaxed pavings (existence test, isolation) run at this multiple of ε.
-RELAXED_EPS_FACTOR = 2.0
-
 # ---------------------------------------------------------------------------
 # q-relaxed intersection of intervals and boxes
 # ---------------------------------------------------------------------------
@@ -342,6 +335,14 @@ class CtcQFrame(Contractor):
         self.use_bearing = use_bearing
         self.contract_attitude = contract_attitude
 
+    def hull_kernel_args(self) -> tuple:
+        """The arguments of the compiled hull paver (:func:`ivpose.sets.paving.pave`)."""
+        d = self.data
+        return (
+            d.P, d.AB, d.RAY, d.M, d.t_rc, self.rel_tol, self.max_sweeps, self.use_bearing,
+            self.contract_attitude, self.q, self.inner_sweeps,
+        )  # fmt: skip
+
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         d = self.data
         if d.P.shape[0] == 0:
@@ -355,31 +356,6 @@ class CtcQFrame(Contractor):
 # ---------------------------------------------------------------------------
 # Solvers
 # ---------------------------------------------------------------------------
-
-
-def solve_frame_relaxed(
-    data: FrameData,
-    prior_lo: np.ndarray,
-    prior_hi: np.ndarray,
-    q: int,
-    eps: np.ndarray | None = None,
-    max_boxes: int = 20000,
-    rel_tol: float = 0.05,
-) -> Subpaving:
-    """Outer subpaving of ``S_q`` (poses violating at most ``q`` detections) in the prior.
-
-    ``q = 0`` is the strict solver (:func:`ivpose.sets.paving.hull_paving` with
-    :class:`~ivpose.sets.contractors.CtcFrame`, the same call as
-    :func:`ivpose.estimation.frame.solve_frame`); ``q > 0`` runs OuterSIVIA with
-    :class:`CtcQFrame` (the compiled hull paver is wired to the strict
-    contractor, see docs/robustness.md).
-    """
-    ensure_round_to_nearest()
-    eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
-    if q <= 0:
-        return hull_paving(CtcFrame(data, rel_tol=rel_tol), prior_lo, prior_hi, eps, max_boxes)
-    ctc = CtcQFrame(data, q, rel_tol=rel_tol)
-    return outer_sivia(ctc, prior_lo, prior_hi, eps, max_boxes)
 
 
 def inconsistent_detections(
@@ -411,175 +387,3 @@ def subset(data: FrameData, keep: np.ndarray) -> FrameData:
         data.M,
         data.t_rc,
     )
-
-
-@dataclass
-class RobustResult:
-    """Outcome of :func:`solve_frame_robust`.
-
-    Attributes
-    ----------
-    paving : Subpaving
-        The retained domain (empty when no ``q <= q_max`` is consistent).
-    q : int or None
-        Smallest number of violated detections making the frame consistent
-        (``None``: more than ``q_max``). The domain is guaranteed under "at
-        most q detections of this frame are faulty".
-    isolated : ndarray of bool (k,)
-        Detections proved inconsistent with the q-relaxed domain (faulty
-        under that assumption).
-    relaxed : Subpaving or None
-        The q-relaxed subpaving before refinement (``None`` for ``q = 0``).
-    n_solves : int
-        Pavings computed (the cost of the search).
-    """
-
-    paving: Subpaving
-    q: int | None
-    isolated: np.ndarray
-    relaxed: Subpaving | None = None
-    n_solves: int = 0
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def is_empty(self) -> bool:
-        return self.paving.is_empty
-
-    @property
-    def n_isolated(self) -> int:
-        return int(np.count_nonzero(self.isolated))
-
-
-def _empty_paving() -> Subpaving:
-    return Subpaving(np.empty((0, POSE_DIM)), np.empty((0, POSE_DIM)))
-
-
-def solve_robust_data(
-    data: FrameData,
-    prior_lo: np.ndarray,
-    prior_hi: np.ndarray,
-    q_max: int = 2,
-    q_min: int = 0,
-    eps: np.ndarray | None = None,
-    max_boxes: int = 20000,
-    relaxed_eps_factor: float = RELAXED_EPS_FACTOR,
-    refine: bool = True,
-    rel_tol: float = 0.05,
-) -> RobustResult:
-    """Smallest consistent q, isolation and refined domain, from prepared frame data.
-
-    Parameters
-    ----------
-    data : FrameData
-        The frame's constraints (:meth:`FrameData.build`).
-    prior_lo, prior_hi : ndarray (6,)
-        Initial domain (may be empty: ``lo > hi`` gives ``q = None``).
-    q_max, q_min : int
-        The search runs over ``q = q_min, ..., min(q_max, k)``.
-    eps, max_boxes, relaxed_eps_factor, refine
-        As for :func:`solve_frame_robust`.
-    rel_tol : float
-        Fixpoint threshold of the contractors.
-
-    Returns
-    -------
-    RobustResult
-    """
-    ensure_round_to_nearest()
-    eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
-    k = data.P.shape[0]
-    prior_lo = np.asarray(prior_lo, float)
-    prior_hi = np.asarray(prior_hi, float)
-    none = np.zeros(k, dtype=bool)
-    n_solves = 0
-    if np.any(prior_lo > prior_hi):
-        return RobustResult(_empty_paving(), None, none)
-    for q in range(max(q_min, 0), min(q_max, k) + 1):
-        if q == 0:
-            sp = solve_frame_relaxed(data, prior_lo, prior_hi, 0, eps, max_boxes, rel_tol)
-            n_solves += 1
-            if not sp.is_empty:
-                return RobustResult(sp, 0, none, None, n_solves)
-            continue
-        relaxed = solve_frame_relaxed(
-            data, prior_lo, prior_hi, q, eps * relaxed_eps_factor, max_boxes, rel_tol
-        )
-        n_solves += 1
-        if relaxed.is_empty:
-            continue
-        isolated = inconsistent_detections(data, relaxed, rel_tol)
-        n_iso = int(isolated.sum())
-        if not refine or n_iso == 0:
-            if relaxed_eps_factor != 1.0 and refine:
-                # no detection to drop: pave S_q again at the requested precision
-                relaxed = solve_frame_relaxed(data, prior_lo, prior_hi, q, eps, max_boxes, rel_tol)
-                n_solves += 1
-                if relaxed.is_empty:
-                    continue
-                isolated = inconsistent_detections(data, relaxed, rel_tol)
-            return RobustResult(relaxed, q, isolated, relaxed, n_solves)
-        h_lo, h_hi = relaxed.hull()
-        start_lo = np.maximum(prior_lo, h_lo)
-        start_hi = np.minimum(prior_hi, h_hi)
-        rest = subset(data, ~isolated)
-        q_rest = max(q - n_iso, 0)
-        refined = solve_frame_relaxed(rest, start_lo, start_hi, q_rest, eps, max_boxes, rel_tol)
-        n_solves += 1
-        if refined.is_empty:
-            # S_q was empty after all (its outer paving was not tight): try q + 1
-            continue
-        return RobustResult(refined, q, isolated, relaxed, n_solves, {"q_rest": q_rest})
-    return RobustResult(_empty_paving(), None, none, None, n_solves)
-
-
-def solve_frame_robust(
-    camera: Camera,
-    landmarks_w: np.ndarray,
-    uv: np.ndarray,
-    prior_lo: np.ndarray,
-    prior_hi: np.ndarray,
-    bounds: ErrorBounds,
-    q_max: int = 2,
-    eps: np.ndarray | None = None,
-    max_boxes: int = 20000,
-    relaxed_eps_factor: float = RELAXED_EPS_FACTOR,
-    refine: bool = True,
-) -> RobustResult:
-    """Pose domain of a frame with up to ``q_max`` faulty detections, and the faulty ones.
-
-    Parameters
-    ----------
-    camera : Camera
-    landmarks_w : ndarray (k, 3)
-        Nominal landmark positions (± ``bounds.landmark``).
-    uv : ndarray (k, 2)
-        Detections (± ``bounds.pixel``).
-    prior_lo, prior_hi : ndarray (6,)
-        Initial domain (:func:`ivpose.estimation.frame.prior_box`, possibly ∩ a prediction).
-    bounds : ErrorBounds
-    q_max : int
-        Largest number of faulty detections searched for.
-    eps : ndarray (6,), optional
-        Precision of the returned domain.
-    max_boxes : int
-        Budget per paving (sound truncation).
-    relaxed_eps_factor : float
-        The q-relaxed pavings (existence test and isolation) are computed at
-        ``eps × relaxed_eps_factor``; the refined domain at ``eps``.
-    refine : bool
-        Re-solve without the isolated detections (see the module docs).
-
-    Returns
-    -------
-    RobustResult
-        ``q = 0`` with the strict domain when the frame is consistent;
-        otherwise the smallest consistent ``q``, the isolated detections and
-        the refined domain; ``q = None`` and an empty domain when more than
-        ``q_max`` detections would have to be faulty.
-    """
-    ensure_round_to_nearest()
-    data = FrameData.build(camera, landmarks_w, uv, bounds.pixel, bounds.landmark)
-    return solve_robust_data(
-        data, prior_lo, prior_hi, q_max=q_max, eps=eps, max_boxes=max_boxes,
-        relaxed_eps_factor=relaxed_eps_factor, refine=refine,
-    )  # fmt: skip

@@ -34,12 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ivpose.estimation.estimator import TWO_PI, YAW, Estimator, EstimatorConfig, recentre_yaw
-from ivpose.estimation.frame import prior_box
+from ivpose.estimation.estimator import Estimator, EstimatorConfig, FlightFeed
 from ivpose.io.dataset import load_dataset, write_detections
 from ivpose.io.images import INDEX_NAME, FrameImage, ImageError, load_image, read_index
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
+from ivpose.model.measurements import Detections
 from ivpose.vision.squares import AssociationConfig, DetectorConfig, associate, detect_squares
 
 # ----------------------------------------------------------------------------
@@ -149,35 +149,6 @@ def _match_index(ds: Dataset, index: list[FrameImage], source: str) -> list[Fram
     return out
 
 
-def _domain(est: Estimator, i: int) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Association domain at frame index ``i``; also advances the estimator's state.
-
-    The estimator's domain is propagated to the frame time and stored back
-    (so its ``update`` does not integrate again), then intersected with the
-    sensor prior exactly as the estimator does. Returns ``(lo, hi,
-    from_prior)``.
-    """
-    ds = est.ds
-    z, roll, pitch = ds.sensor_prior(i)
-    p_lo, p_hi = prior_box(z, roll, pitch, ds.bounds.altitude, ds.bounds.attitude)
-    if not (est.has_domain and est.config.use_prediction):
-        return p_lo, p_hi, True
-    t = float(ds.frame_t[i])
-    if est.t is not None and t > est.t:
-        lo, hi = est.predictor.propagate(est.lo, est.hi, est.t, t)
-        recentre_yaw(lo, hi)
-        est.lo, est.hi, est.t = lo, hi, t
-    lo = np.maximum(p_lo, est.lo)
-    hi = np.minimum(p_hi, est.hi)
-    if est.hi[YAW] - est.lo[YAW] < TWO_PI:
-        lo[YAW], hi[YAW] = est.lo[YAW], est.hi[YAW]
-    else:
-        lo[YAW], hi[YAW] = p_lo[YAW], p_hi[YAW]
-    if np.any(lo > hi):  # prediction and prior disagree: the update will be a fault
-        return p_lo, p_hi, True
-    return lo, hi, False
-
-
 def track_frames(
     ds: Dataset,
     images: Callable[[int], np.ndarray | None],
@@ -213,30 +184,35 @@ def track_frames(
         def detect(image: np.ndarray) -> np.ndarray:
             return detect_squares(image, ds.camera, detector).centres
 
-    empty = [(np.zeros(0, np.int64), np.zeros((0, 2))) for _ in range(ds.n_frames)]
-    work = dataclasses.replace(ds, detections=empty)
-    cfg = estimator or EstimatorConfig(predict_rate=0.0)
-    est = Estimator(work, cfg)
+    work = dataclasses.replace(ds, detections=[])
+    est = Estimator.for_flight(ds, estimator or EstimatorConfig(predict_rate=0.0))
+    feed = FlightFeed(ds, est)
     records, epochs, squares = [], [], []
     for i in range(ds.n_frames):
+        t = float(ds.frame_t[i])
+        feed.until(t)
         t0 = time.perf_counter()
         image = images(i)
         t1 = time.perf_counter()
         uv = np.zeros((0, 2)) if image is None else np.asarray(detect(image), float).reshape(-1, 2)
         t2 = time.perf_counter()
-        lo, hi, from_prior = _domain(est, i)
+        lo, hi, from_prior = est.domain(t)
+        if np.any(lo > hi):  # prediction and prior disagree: the update will be a fault
+            lo, hi = est.prior(t)
+            from_prior = True
         assoc = associate(ds.camera, ds.landmarks, ds.bounds, uv, lo, hi, association)
         order = np.argsort(assoc.landmarks, kind="stable")
         ids = ds.landmark_ids[assoc.landmarks[order]].astype(np.int64)
-        work.detections[i] = (ids, uv[assoc.index[order]].reshape(-1, 2))
+        dets = Detections(ids, uv[assoc.index[order]].reshape(-1, 2))
+        work.detections.append((ids, dets.uv.copy()))
         t3 = time.perf_counter()
-        epoch = est.update(i)
+        epoch = est.update(t, dets, int(ds.frame_ids[i]))
         t4 = time.perf_counter()
         epochs.append(epoch)
         squares.append(uv)
         rec = FrameRecord(
             frame=int(ds.frame_ids[i]),
-            t=float(ds.frame_t[i]),
+            t=t,
             n_squares=len(uv),
             n_assigned=len(ids),
             n_outside=assoc.n_outside,

@@ -1,0 +1,5 @@
+"""``python -m ivpose``: the command line."""
+
+from ivpose.cli import app
+
+app()
