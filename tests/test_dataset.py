@@ -561,3 +561,113 @@ def test_extras_not_yaml_writes_nothing(tmp_path: Path) -> None:
 def test_not_a_folder(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="dataset folder not found"):
         load_dataset(tmp_path / "nowhere")
+
+
+# ---------------------------------------------------------------------------
+# plausibility rules: data the syntax allows but no real flight produces
+# ---------------------------------------------------------------------------
+
+TIMED = ("frames.csv", "attitude.csv", "altitude.csv", "velocity.csv", "groundtruth.csv")
+
+
+def map_times(folder: Path, change, names=TIMED) -> None:
+    """Rewrite the ``t`` column (first) of the given files with ``change(float) -> text``."""
+    for name in names:
+        rows = lines(folder / name)
+        out = [rows[0]]
+        for row in rows[1:]:
+            cells = row.split(",")
+            cells[0] = change(float(cells[0]))
+            out.append(",".join(cells))
+        put_lines(folder / name, out)
+
+
+def test_relative_nanoseconds_refused(folder: Path) -> None:
+    map_times(folder, lambda t: str(round(t * 1e9)))
+    refused(folder, "frames.csv line 3", "median spacing", "looks like nanoseconds: divide by 1e9")
+
+
+def test_absolute_nanoseconds_refused(folder: Path) -> None:
+    map_times(folder, lambda t: str(1_700_000_000_000_000_000 + round(t * 1e9)))
+    refused(folder, "frames.csv line 3", "looks like nanoseconds: divide by 1e9")
+
+
+def test_absolute_nanoseconds_single_frame_refused(folder: Path) -> None:
+    put_lines(folder / "frames.csv", lines(folder / "frames.csv")[:2])
+    map_times(folder, lambda t: str(1_700_000_000_000_000_000 + round(t * 1e9)), ["frames.csv"])
+    refused(folder, "frames.csv line 2", "more than 1e+11 s", "nanoseconds", "divide by 1e9")
+
+
+def test_relative_microseconds_refused(folder: Path) -> None:
+    map_times(folder, lambda t: str(round(t * 1e6)))
+    refused(folder, "frames.csv line 3", "looks like microseconds: divide by 1e6")
+
+
+def test_sensor_stream_in_nanoseconds_refused(folder: Path) -> None:
+    """Frames in seconds, velocity in ns: its first row would be used for the whole flight."""
+    map_times(folder, lambda t: str(round(t * 1e9)), ["velocity.csv"])
+    refused(folder, "velocity.csv line 3", "sensor stream", "looks like nanoseconds")
+
+
+def test_unix_time_in_seconds_accepted(folder: Path, small: Dataset) -> None:
+    map_times(folder, lambda t: repr(t + 1.7e9))
+    ds = load_dataset(folder)
+    assert np.array_equal(ds.frame_t, small.frame_t + 1.7e9)
+
+
+def test_mirrored_camera_rotation_refused(folder: Path) -> None:
+    mirrored = [[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]  # orthonormal, det -1
+    edit_yaml(folder, lambda d: d["camera"]["T_robot_camera"].update(rotation=mirrored))
+    refused(folder, "'camera.T_robot_camera.rotation'", "determinant -1", "mirrored")
+
+
+def test_attitude_in_degrees_refused(tmp_path: Path) -> None:
+    ds = simulate("paper-clean", duration=20.0)
+    ds.attitude[:, 1:] = np.degrees(ds.attitude[:, 1:])
+    folder = tmp_path / "deg"
+    with pytest.raises(DatasetError, match="degrees"):
+        write_dataset(ds, folder)  # validated by load_dataset: refused, nothing written
+    assert not folder.exists()
+
+
+@pytest.mark.parametrize("col, value, name", [(1, "175.0", "roll"), (2, "2.5", "pitch")])
+def test_attitude_outside_angle_range_refused(folder: Path, col: int, value: str, name: str):
+    set_cell(folder / "attitude.csv", 5, col, value)
+    refused(folder, "attitude.csv line 5", f"{name} {value} is outside", "degrees")
+
+
+def test_roll_at_pi_within_bound_accepted(folder: Path) -> None:
+    set_cell(folder / "attitude.csv", 5, 1, "3.1425")  # pi + 9e-5, bound 0.002
+    set_cell(folder / "attitude.csv", 6, 2, "-1.5717")  # -pi/2 - 9e-4
+    load_dataset(folder)
+
+
+@pytest.mark.parametrize("key", ["pixel", "altitude", "attitude"])
+def test_zero_bound_refused(folder: Path, key: str) -> None:
+    edit_yaml(folder, lambda d: d["bounds"].update({key: 0.0}))
+    refused(folder, f"'bounds.{key}'", "is 0, which no real sensor meets")
+
+
+def test_zero_landmark_and_velocity_bounds_accepted(folder: Path) -> None:
+    edit_yaml(folder, lambda d: d["bounds"].update(landmark=0, velocity=0, angular_rate=0))
+    b = load_dataset(folder).bounds
+    assert b.landmark == b.velocity == b.angular_rate == 0.0
+
+
+def test_detection_far_outside_image_refused(folder: Path) -> None:
+    set_cell(folder / "detections.csv", 4, 2, "-5000")
+    set_cell(folder / "detections.csv", 4, 3, "99999")
+    refused(folder, "detections.csv line 4", "(-5000, 99999) is outside the 640x480 image")
+
+
+@pytest.mark.parametrize(
+    "col, value, ok",
+    [(2, "-4.9", True), (2, "-5.1", False), (3, "483.9", True), (3, "484.1", False)],
+)
+def test_detection_outside_image_limit(folder: Path, col: int, value: str, ok: bool) -> None:
+    """The image is [-0.5, 639.5] x [-0.5, 479.5]; the pixel bound is 4.5."""
+    set_cell(folder / "detections.csv", 6, col, value)
+    if ok:
+        load_dataset(folder)
+    else:
+        refused(folder, "detections.csv line 6", "by more than bounds.pixel (4.5 px)")

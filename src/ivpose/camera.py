@@ -86,6 +86,12 @@ class Camera:
         object.__setattr__(self, "t_rc", np.asarray(self.t_rc, float).reshape(3))
         if not np.allclose(self.R_rc @ self.R_rc.T, np.eye(3), atol=1e-9):
             raise ValueError("T_robot_camera.rotation is not a rotation matrix")
+        det = float(np.linalg.det(self.R_rc))
+        if not abs(det - 1.0) <= 1e-6:
+            raise ValueError(
+                f"T_robot_camera.rotation has determinant {det:.6g}, not +1: a reflection "
+                "(a mirrored mount, or one axis with the wrong sign), not a rotation"
+            )
 
     @property
     def K(self) -> np.ndarray:

@@ -38,6 +38,25 @@ SENSOR_MAX_AGE = 0.05
 #: Slack on :data:`SENSOR_MAX_AGE` for decimal times (``3.05 - 3.0`` is not 0.05).
 _AGE_SLACK = 1e-9
 
+# Plausibility rules: data the spec's syntax allows but no real flight can produce
+# (wrong units, impossible bounds). Each is documented in docs/dataset-format.md.
+#: Largest plausible ``|t|`` in seconds (Unix time is 1.7e9 s; 1e11 s is 3000 years).
+MAX_ABS_TIME = 1e11
+#: Largest plausible median spacing (s) of the rows of frames.csv and of the sensor files.
+MAX_MEDIAN_SPACING = 60.0
+#: Time units a converter may have left in place, and their factor to seconds.
+_TIME_UNITS = (
+    ("nanoseconds", 1e9, "1e9"),
+    ("microseconds", 1e6, "1e6"),
+    ("milliseconds", 1e3, "1e3"),
+)
+#: Bounds that no real sensor can meet when 0 (docs/dataset-format.md).
+NONZERO_BOUNDS = {
+    "pixel": "no detector is exact: pixel quantization alone is ±0.5 px",
+    "altitude": "no altimeter is exact",
+    "attitude": "no attitude sensor is exact",
+}
+
 FRAMES = ("t", "frame")
 DETECTIONS = ("frame", "landmark_id", "u", "v")
 ATTITUDE = ("t", "roll", "pitch")
@@ -346,14 +365,77 @@ def _increasing(table: _Table, t: np.ndarray) -> None:
         raise table.error(k, f"t is not increasing ({texts[k]} after {texts[k - 1]})")
 
 
-def _time_series(folder: Path, name: str, expected: Sequence[str]) -> tuple[np.ndarray, _Table]:
-    """Read a ``t,...`` file into an ``(n, len(expected))`` array."""
+def _unit_hint(spacing: float, fastest: float) -> str:
+    """Which unit a median row spacing suggests (rows at most ``1 / fastest`` s apart)."""
+    for unit, factor, text in _TIME_UNITS:
+        if spacing / factor >= 1.0 / fastest:
+            return f"looks like {unit}: divide by {text}"
+    return "times must be in seconds"
+
+
+def _check_time_units(table: _Table, t: np.ndarray, what: str, fastest: float | None) -> None:
+    """Refuse times that cannot be seconds (plausibility rules, docs/dataset-format.md).
+
+    With ``fastest`` (the highest plausible row rate in Hz), the median
+    spacing of the rows may not exceed :data:`MAX_MEDIAN_SPACING`; every
+    ``|t|`` must be at most :data:`MAX_ABS_TIME`.
+    """
+    texts = table.columns["t"]
+    if fastest is not None and len(t) >= 2:
+        gaps = np.diff(t)
+        median = float(np.median(gaps))
+        if median > MAX_MEDIAN_SPACING:
+            k = int(np.argmax(gaps > MAX_MEDIAN_SPACING)) + 1
+            raise table.error(
+                k,
+                f"t={texts[k]} is {gaps[k - 1]:.3g} s after the previous row and the median "
+                f"spacing of the {len(t)} rows is {median:.3g} s (more than "
+                f"{MAX_MEDIAN_SPACING:g} s is not a {what}): {_unit_hint(median, fastest)}",
+            )
+    big = np.flatnonzero(np.abs(t) > MAX_ABS_TIME)
+    if big.size:
+        k = int(big[0])
+        unit, _, factor = next(  # the smallest factor that makes it a plausible time
+            (u for u in reversed(_TIME_UNITS) if abs(t[k]) / u[1] <= MAX_ABS_TIME),
+            _TIME_UNITS[0],
+        )
+        raise table.error(
+            k,
+            f"t={texts[k]} is more than {MAX_ABS_TIME:g} s (3000 years): times must be in "
+            f"seconds; looks like {unit} (since the Unix epoch?): divide by {factor}",
+        )
+
+
+def _time_series(
+    folder: Path, name: str, expected: Sequence[str], fastest: float | None = 1e4
+) -> tuple[np.ndarray, _Table]:
+    """Read a ``t,...`` file into an ``(n, len(expected))`` array.
+
+    ``fastest``: highest plausible row rate (Hz) for the time-unit rule
+    (``None``: no spacing rule, only the magnitude rule).
+    """
     table = read_csv_table(folder / name, expected)
     data = np.column_stack([table.floats(c) for c in expected]) if table.lines else None
     if data is None:
         data = np.zeros((0, len(expected)))
     _increasing(table, data[:, 0])
+    _check_time_units(table, data[:, 0], "sensor stream", fastest)
     return data, table
+
+
+def _check_attitude_units(table: _Table, attitude: np.ndarray, bound: float) -> None:
+    """Refuse roll outside [-pi, pi] or pitch outside [-pi/2, pi/2] (± the bound): degrees."""
+    limits = (("roll", 1, math.pi, "[-π, π]"), ("pitch", 2, 0.5 * math.pi, "[-π/2, π/2]"))
+    for name, col, limit, text in limits:
+        bad = np.flatnonzero(np.abs(attitude[:, col]) > limit + bound)
+        if bad.size:
+            k = int(bad[0])
+            raise table.error(
+                k,
+                f"{name} {table.columns[name][k]} is outside {text} (± bounds.attitude): "
+                "angles must be in radians (looks like degrees: multiply by π/180); "
+                "write roll wrapped to [-π, π) and the Z-Y-X pitch in [-π/2, π/2]",
+            )
 
 
 # ----------------------------------------------------------------------------
@@ -453,6 +535,12 @@ def _parse_bounds(section: Any) -> Bounds:
     values = {}
     for f in fields(Bounds):
         values[f.name] = _number(_get(section, f.name, "bounds"), f"bounds.{f.name}", minimum=0)
+        if values[f.name] == 0 and f.name in NONZERO_BOUNDS:
+            raise _yaml_error(
+                f"bounds.{f.name}",
+                f"is 0, which no real sensor meets ({NONZERO_BOUNDS[f.name]}): "
+                "give the sensor's error bound",
+            )
     return Bounds(**values)
 
 
@@ -489,6 +577,7 @@ def _frames(folder: Path) -> tuple[np.ndarray, np.ndarray, list[str], _Table]:
     t = table.floats("t")
     ids = table.ints("frame", minimum=0)
     _increasing(table, t)
+    _check_time_units(table, t, "camera stream", fastest=1e3)
     first: dict[int, int] = {}
     for k, fid in enumerate(ids.tolist()):
         if fid in first:
@@ -497,14 +586,41 @@ def _frames(folder: Path) -> tuple[np.ndarray, np.ndarray, list[str], _Table]:
     return t, ids, list(table.columns["t"]), table
 
 
+def _check_in_image(table: _Table, uv: np.ndarray, camera: Camera, pixel: float) -> None:
+    """Refuse detections outside the image by more than the pixel bound.
+
+    The image spans ``[-0.5, width - 0.5] x [-0.5, height - 0.5]`` (pixel
+    centres at integers): a landmark seen in the image projects inside it,
+    so its detection is within ``pixel`` of that rectangle.
+    """
+    u_hi, v_hi = camera.width - 0.5 + pixel, camera.height - 0.5 + pixel
+    lo = -0.5 - pixel
+    bad = np.flatnonzero((uv[:, 0] < lo) | (uv[:, 0] > u_hi) | (uv[:, 1] < lo) | (uv[:, 1] > v_hi))
+    if bad.size:
+        k = int(bad[0])
+        c = table.columns
+        raise table.error(
+            k,
+            f"detection ({c['u'][k]}, {c['v'][k]}) is outside the {camera.width}x{camera.height} "
+            f"image by more than bounds.pixel ({pixel:g} px): u must be in [{lo:g}, {u_hi:g}] "
+            f"and v in [{lo:g}, {v_hi:g}]; check camera.width/height and that u, v are pixels",
+        )
+
+
 def _detections(
-    folder: Path, frame_ids: np.ndarray, landmark_ids: np.ndarray
+    folder: Path,
+    frame_ids: np.ndarray,
+    landmark_ids: np.ndarray,
+    camera: Camera,
+    pixel: float,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """``detections.csv`` grouped per frame index, file order kept."""
     table = read_csv_table(folder / "detections.csv", DETECTIONS)
     fr = table.ints("frame", minimum=0)
     lid = table.ints("landmark_id")
     uv = np.column_stack([table.floats("u"), table.floats("v")]) if table.lines else None
+    if uv is not None:
+        _check_in_image(table, uv, camera, pixel)
     index = {int(f): i for i, f in enumerate(frame_ids)}
     known = set(landmark_ids.tolist())
     rows: list[list[int]] = [[] for _ in frame_ids]
@@ -586,8 +702,9 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     landmark_ids, landmarks = _parse_landmarks(_get(doc, "landmarks", ""))
     bounds = _parse_bounds(_get(doc, "bounds", ""))
     frame_t, frame_ids, frame_text, frames = _frames(folder)
-    detections = _detections(folder, frame_ids, landmark_ids)
+    detections = _detections(folder, frame_ids, landmark_ids, camera, bounds.pixel)
     attitude, att_table = _time_series(folder, "attitude.csv", ATTITUDE)
+    _check_attitude_units(att_table, attitude, bounds.attitude)
     altitude, alt_table = _time_series(folder, "altitude.csv", ALTITUDE)
     velocity, vel_table = _time_series(folder, "velocity.csv", VELOCITY)
     _check_sensor_cover(frames, frame_t, "attitude.csv", attitude, att_table)
@@ -595,7 +712,7 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     _check_velocity_cover(frames, frame_t, velocity, vel_table)
     groundtruth = None
     if (folder / "groundtruth.csv").exists():
-        groundtruth, _ = _time_series(folder, "groundtruth.csv", GROUNDTRUTH)
+        groundtruth, _ = _time_series(folder, "groundtruth.csv", GROUNDTRUTH, fastest=None)
     extras = {k: v for k, v in doc.items() if k not in _KNOWN_KEYS}
     return Dataset(
         name=name,
