@@ -50,6 +50,13 @@ FAULT_POLICIES = ("restart", "retry", "relax", "strict-prediction")
 #: Policies solved with the q-relaxed solver (extension columns, docs/robustness.md).
 ROBUST_POLICIES = ("relax", "strict-prediction")
 EMPTY_PAVING = Subpaving(np.empty((0, 6)), np.empty((0, 6)))
+#: Most predict epochs one run may emit: each costs about 4 kB of memory while
+#: the result folder is written, so this keeps a run under 1 GB (66 min of
+#: flight at the default 50 Hz; the paper's 77 s flight has 3850).
+MAX_PREDICT_EPOCHS = 200_000
+#: Most integration steps (frame time span / ``max_step``) of one run with
+#: prediction: 10 million steps of 0.02 s are 55 h of flight.
+MAX_INTEGRATION_STEPS = 10_000_000
 
 
 @dataclass
@@ -393,6 +400,52 @@ def predict_times(t0: float, t1: float, rate: float) -> list[float]:
     return times
 
 
+def check_run_size(dataset: Dataset, config: EstimatorConfig) -> None:
+    """Refuse, before any work, a run whose output or integration exceeds the limits.
+
+    A run emits up to ``predict_rate`` x (time span of the frames) predict
+    epochs (:data:`MAX_PREDICT_EPOCHS`) and integrates the kinematics over
+    that span in steps of ``max_step`` (:data:`MAX_INTEGRATION_STEPS`).
+
+    Raises
+    ------
+    ValueError
+        Naming the setting to change and the likely cause (times not in seconds).
+    """
+    if not config.use_prediction or dataset.n_frames < 2:
+        return
+    span = float(dataset.frame_t[-1] - dataset.frame_t[0])
+    cause = "check that the times of frames.csv are seconds and have no long gap"
+    n_predict = span * config.predict_rate
+    if n_predict > MAX_PREDICT_EPOCHS:
+        raise ValueError(
+            f"predict rate {config.predict_rate:g} Hz (--rate) over the {span:.6g} s spanned by "
+            f"frames.csv gives up to {n_predict:.3g} predict epochs, more than the limit of "
+            f"{MAX_PREDICT_EPOCHS} (memory): lower the rate (0: none), or {cause}"
+        )
+    n_steps = span / config.max_step
+    if n_steps > MAX_INTEGRATION_STEPS:
+        raise ValueError(
+            f"the {span:.6g} s spanned by frames.csv take {n_steps:.3g} integration steps of "
+            f"{config.max_step:g} s, more than the limit of {MAX_INTEGRATION_STEPS}: "
+            f"{cause}, or run without prediction (--no-prediction)"
+        )
+
+
+def needs_compiling() -> bool:
+    """Whether the estimator's main Numba kernels are not cached yet (a first run)."""
+    from ivpose import uncached_kernels
+
+    from . import contractors, paving, predict
+
+    kernels = (
+        paving._hull_paver_kernel,
+        contractors.contract_frame_batch,
+        predict._propagate_kernel,
+    )
+    return bool(uncached_kernels(kernels))
+
+
 @dataclass
 class RunStats:
     """Counters of a run (for progress display and the summary's meta)."""
@@ -423,9 +476,16 @@ def run_flight(
     epochs : list of Epoch
         In time order, one image epoch per frame.
     stats : RunStats
+
+    Raises
+    ------
+    ValueError
+        Before any work, when the run exceeds the limits of :func:`check_run_size`.
     """
     import time
 
+    config = config or EstimatorConfig()
+    check_run_size(dataset, config)
     est = Estimator(dataset, config)
     stats = RunStats()
     epochs: list[Epoch] = []

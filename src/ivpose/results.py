@@ -35,6 +35,8 @@ BOUND_COLUMNS = tuple(f"{ax}_{side}" for ax in AXES for side in ("lo", "hi"))
 EPOCH_COLUMNS = ("t", "frame", "kind", "status", "n_landmarks", "n_boxes", *BOUND_COLUMNS, *AXES)
 RESULT_FILES = ("epochs.csv", "estimate.tum", "summary.json")
 KINDS = ("image", "predict")
+#: Fault rate of the image epochs above which :func:`run_warnings` warns.
+FAULT_WARNING_RATE = 0.5
 STATUSES = ("ok", "fault")
 
 
@@ -209,12 +211,31 @@ def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -
     }
 
 
+def run_warnings(n_image: int, n_faults: int) -> list[str]:
+    """Warnings about a run's outcome (``summary.json`` key ``warnings``).
+
+    More than :data:`FAULT_WARNING_RATE` of the image epochs being faults
+    almost always means wrong data rather than faulty measurements.
+    """
+    if n_image and n_faults > FAULT_WARNING_RATE * n_image:
+        return [
+            f"{n_faults} of {n_image} image epochs ({100.0 * n_faults / n_image:.0f} %) are "
+            "faults, more than half: the data likely break their own bounds. Likely causes: "
+            "times or angles in the wrong unit (nanoseconds, degrees), bounds too tight for the "
+            "sensors (bounds.pixel, bounds.altitude, bounds.attitude), a wrong camera mounting "
+            "(camera.T_robot_camera) or intrinsics, or detections of the wrong landmarks"
+        ]
+    return []
+
+
 def summarize(dataset: Dataset, epochs: Sequence[Epoch], meta: dict | None = None) -> dict:
-    """The ``summary.json`` content: dataset, counts, rates, widths, scores, meta."""
+    """The ``summary.json`` content: dataset, counts, rates, widths, scores, warnings, meta."""
+    scores = score(dataset, list(epochs)).to_dict()
     return {
         "dataset": dataset.name,
         "n_frames": int(dataset.n_frames),
-        **score(dataset, list(epochs)).to_dict(),
+        **scores,
+        "warnings": run_warnings(scores["n_image"], scores["n_faults"]),
         "meta": _clean(to_builtin(meta or {})),
     }
 
