@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/ivpose experiment paper --out results/demo
+	$(BIN)/ivpose experiment paper --out results/demo --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

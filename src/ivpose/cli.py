@@ -15,6 +15,26 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from ivpose import __version__
+
+        typer.echo(f"ivpose {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="Print the version."
+    ),
+) -> None:
+    """Guaranteed image-based UAV localization with interval methods."""
+
+
+_FORCE_HELP = "Overwrite an existing {} (other folders are always refused)."
+
+
 # --- simulate / score (owner: dataset, results, score, simulate) -------------
 
 
@@ -40,14 +60,17 @@ def simulate_command(
     images: bool = typer.Option(
         False, "--images", help="Also render the camera frames into OUT/images (PNG + index.csv)."
     ),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP.format("dataset folder")),
 ) -> None:
     """Simulate a flight and write it as a dataset folder."""
     from rich.console import Console
 
     from ivpose.dataset import write_dataset
+    from ivpose.io.output import DATASET_FOLDER, check_output_folder
     from ivpose.simulate import simulate
 
     try:
+        check_output_folder(out, DATASET_FOLDER, force=force)
         ds = simulate(scenario, seed=seed, altitude_bound=altitude_bound, duration=duration)
         write_dataset(ds, out)
     except ValueError as exc:  # DatasetError is a ValueError
@@ -93,14 +116,22 @@ def score_command(
 
 def _parse_eps(text: str | None):
     """``--eps "x,y,yaw_deg"`` -> the 6-vector of paving precisions."""
+    import math
+
     from ivpose.paving import DEFAULT_EPS
 
     eps = DEFAULT_EPS.copy()
     if text is None:
         return eps
-    parts = [float(p) for p in text.split(",")]
-    if len(parts) != 3 or min(parts) <= 0:
-        raise typer.BadParameter("--eps takes three positive numbers: x_m,y_m,yaw_deg")
+    try:
+        parts = [float(p) for p in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3 or not all(math.isfinite(p) and p > 0 for p in parts):
+        raise ValueError(
+            f"--eps {text!r}: expected three positive numbers x_m,y_m,yaw_deg "
+            "(e.g. --eps 0.02,0.02,0.5)"
+        )
     eps[0], eps[1] = parts[0], parts[1]
     eps[5] = parts[2] * 3.141592653589793 / 180.0
     return eps
@@ -128,17 +159,20 @@ def run_command(
         1.0, "--hull-relax", help="1: exact hull at eps; 2: ~1.3x faster, hulls a few % wider."
     ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP.format("result folder")),
 ) -> None:
     """Localize a flight: a guaranteed pose domain at every epoch."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ivpose.dataset import load_dataset
-    from ivpose.estimator import EstimatorConfig, run_flight
+    from ivpose.estimator import EstimatorConfig, check_run_size, run_flight
+    from ivpose.io.output import RESULT_FOLDER, check_output_folder
     from ivpose.results import write_results
 
     console = Console()
     try:
+        check_output_folder(out, RESULT_FOLDER, force=force, inputs=[dataset])
         ds = load_dataset(dataset)
         config = EstimatorConfig(
             eps=_parse_eps(eps),
@@ -148,8 +182,10 @@ def run_command(
             q_max=q_max,
             hull_relax=hull_relax,
         )
+        check_run_size(ds, config)
     except ValueError as exc:
         _fail(exc)
+    warmup_s = _warm_up(console, config)
     columns = (
         TextColumn("[bold]localizing"),
         BarColumn(),
@@ -183,12 +219,33 @@ def run_command(
         "predict_rate_hz": config.predict_rate,
         "eps": config.eps.tolist(),
         "fault_policy": fault_policy,
+        "warmup_s": warmup_s,
     }
     try:
-        write_results(out, ds, epochs, meta)
+        summary = write_results(out, ds, epochs, meta)
     except ValueError as exc:
         _fail(exc)
     _print_run_summary(console, out, ds, epochs, stats, duration)
+    for warning in summary["warnings"]:
+        console.print(f"warning: {warning}", style="yellow", markup=False, highlight=False)
+
+
+def _warm_up(console, config) -> float:
+    """Compile or load the Numba code before the timed loop; say so on a first run."""
+    import time
+
+    from ivpose.estimator import needs_compiling
+    from ivpose.experiment import warm_up
+
+    if needs_compiling():
+        console.print(
+            "compiling the interval code (first run only, about a minute; not timed)...",
+            markup=False,
+            highlight=False,
+        )
+    t0 = time.perf_counter()
+    warm_up(config)
+    return time.perf_counter() - t0
 
 
 def _print_run_summary(console, out: str, ds, epochs, stats, duration: float) -> None:
@@ -256,16 +313,19 @@ def experiment_paper_command(
         None, "--duration", help="Keep only the first S seconds of the 77 s flight."
     ),
     jobs: int = typer.Option(2, "--jobs", min=1, help="Worker processes."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP.format("experiment folder")),
 ) -> None:
     """Section V of Kenmogne et al. 2017: Tables I, II and Figures 6-9, side by side."""
     from rich.console import Console
 
     from ivpose.experiment import run_paper_experiment
+    from ivpose.io.output import PAPER_EXPERIMENT_FOLDER, check_output_folder
 
     console = Console()
     if not console.is_terminal:  # piped (e.g. make demo | tee): room for the tables
         console = Console(width=140)
     try:
+        check_output_folder(out, PAPER_EXPERIMENT_FOLDER, force=force)
         run_paper_experiment(
             out, seed=seed, duration=duration, seeds=seeds, jobs=jobs, console=console
         )
@@ -289,16 +349,19 @@ def experiment_robustness_command(
         2, "--q-max", min=0, help="Most faulty detections per frame the relaxed policies accept."
     ),
     jobs: int = typer.Option(2, "--jobs", min=1, help="Worker processes."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP.format("experiment folder")),
 ) -> None:
     """Fault policies (restart, retry, relax, strict-prediction) on paper and paper-hard."""
     from rich.console import Console
 
+    from ivpose.io.output import ROBUSTNESS_EXPERIMENT_FOLDER, check_output_folder
     from ivpose.robustness_experiment import run_robustness_experiment
 
     console = Console()
     if not console.is_terminal:  # piped: room for the tables
         console = Console(width=180)
     try:
+        check_output_folder(out, ROBUSTNESS_EXPERIMENT_FOLDER, force=force)
         run_robustness_experiment(
             out, seed=seed, duration=duration, q_max=q_max, jobs=jobs, console=console
         )
@@ -352,16 +415,20 @@ def track_command(
         False, "--skip-bad-images", help="A missing/corrupt image gives no detection (counted)."
     ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --fig file."),
 ) -> None:
     """Detect the squares in the frames, associate them, write DIR/detections.csv."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ivpose.dataset import load_dataset
+    from ivpose.io.output import check_output_file
     from ivpose.track import error_quantiles, fig_detector_error, track, tracking_errors
 
     console = Console()
     try:
+        if fig is not None:
+            check_output_file(fig, force=force, inputs=[dataset], option="--fig")
         n_frames = load_dataset(dataset).n_frames
     except ValueError as exc:
         _fail(exc)

@@ -1,0 +1,1 @@
+"""Reading and writing files: dataset and result folders, output checks."""
