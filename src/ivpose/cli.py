@@ -239,7 +239,7 @@ def _warm_up(console, config) -> float:
 
     if needs_compiling():
         console.print(
-            "compiling the interval code (first run only, about a minute; not timed)...",
+            "compiling the interval code (first run only, 1-3 minutes; not timed)...",
             markup=False,
             highlight=False,
         )
