@@ -1,1 +1,4 @@
-"""Reading and writing datasets and result folders (no computation, no scoring)."""
+"""Reading and writing files: datasets, results, frames folders, output checks.
+
+No computation and no scoring happen here.
+"""

@@ -1,0 +1,154 @@
+"""``ivpose run``: guaranteed pose domains of a dataset, written as a result folder."""
+
+from __future__ import annotations
+
+import typer
+
+from ivpose.cli.app import FORCE_HELP, app, fail
+
+
+def _parse_eps(text: str | None):
+    """``--eps "x,y,yaw_deg"`` -> the 6-vector of paving precisions."""
+    import math
+
+    from ivpose.sets.paving import DEFAULT_EPS
+
+    eps = DEFAULT_EPS.copy()
+    if text is None:
+        return eps
+    try:
+        parts = [float(p) for p in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3 or not all(math.isfinite(p) and p > 0 for p in parts):
+        raise ValueError(
+            f"--eps {text!r}: expected three positive numbers x_m,y_m,yaw_deg "
+            "(e.g. --eps 0.02,0.02,0.5)"
+        )
+    eps[0], eps[1] = parts[0], parts[1]
+    eps[5] = parts[2] * 3.141592653589793 / 180.0
+    return eps
+
+
+@app.command("run")
+def run_command(
+    dataset: str = typer.Argument(..., help="Dataset folder (docs/dataset-format.md)."),
+    out: str = typer.Option(..., "--out", help="Result folder to write."),
+    no_prediction: bool = typer.Option(
+        False, "--no-prediction", help="Solve every image epoch from its prior alone."
+    ),
+    rate: float = typer.Option(50.0, "--rate", help="Rate of predict epochs between images (Hz)."),
+    eps: str | None = typer.Option(
+        None, "--eps", help='Paving precision "x_m,y_m,yaw_deg" (default "0.02,0.02,0.5").'
+    ),
+    fault_policy: str = typer.Option(
+        "restart",
+        "--fault-policy",
+        help="restart (paper), retry (re-solve from the prior), relax (tolerate up to "
+        "--q-max bad detections) or strict-prediction (docs/robustness.md).",
+    ),
+    q_max: int = typer.Option(2, "--q-max", help="Most detections relax may discard per frame."),
+    hull_relax: float = typer.Option(
+        1.0, "--hull-relax", help="1: exact hull at eps; 2: ~1.3x faster, hulls a few % wider."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("result folder")),
+) -> None:
+    """Localize a flight: a guaranteed pose domain at every epoch."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ivpose.estimation.estimator import EstimatorConfig, check_run_size, run_flight
+    from ivpose.evaluation.score import score, summarize
+    from ivpose.io.dataset import load_dataset
+    from ivpose.io.output import RESULT_FOLDER, check_output_folder
+    from ivpose.io.results import write_results
+
+    console = Console()
+    try:
+        check_output_folder(out, RESULT_FOLDER, force=force, inputs=[dataset])
+        ds = load_dataset(dataset)
+        config = EstimatorConfig(
+            eps=_parse_eps(eps),
+            use_prediction=not no_prediction,
+            predict_rate=0.0 if no_prediction else rate,
+            fault_policy=fault_policy,
+            q_max=q_max,
+            hull_relax=hull_relax,
+        )
+        check_run_size(ds, config)
+    except ValueError as exc:
+        fail(exc)
+    warmup_s = _warm_up(console, config)
+    columns = (
+        TextColumn("[bold]localizing"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} frames"),
+        TextColumn("{task.fields[rate]:.0f} epochs/s"),
+        TextColumn("faults {task.fields[faults]}"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=console, disable=quiet, transient=False) as progress:
+        task = progress.add_task("run", total=ds.n_frames, rate=0.0, faults=0)
+        import time
+
+        start = time.perf_counter()
+
+        def on_epoch(epoch, stats) -> None:
+            if epoch.kind == "image":
+                elapsed = max(time.perf_counter() - start, 1e-9)
+                progress.update(
+                    task,
+                    completed=stats.n_image,
+                    rate=stats.n_epochs / elapsed,
+                    faults=stats.n_faults,
+                )
+
+        epochs, stats = run_flight(ds, config, on_epoch=on_epoch)
+    duration = float(ds.frame_t[-1] - ds.frame_t[0]) if ds.n_frames > 1 else 0.0
+    meta = {
+        "wall_time_s": stats.wall_time,
+        "real_time_factor": duration / stats.wall_time if stats.wall_time > 0 else None,
+        "prediction": not no_prediction,
+        "predict_rate_hz": config.predict_rate,
+        "eps": config.eps.tolist(),
+        "fault_policy": fault_policy,
+        "warmup_s": warmup_s,
+    }
+    try:
+        scores = score(ds, epochs)
+        summary = write_results(out, ds, epochs, summarize(ds, epochs, meta, scores))
+    except ValueError as exc:
+        fail(exc)
+    _print_run_summary(console, out, scores, stats, duration)
+    for warning in summary["warnings"]:
+        console.print(f"warning: {warning}", style="yellow", markup=False, highlight=False)
+
+
+def _warm_up(console, config) -> float:
+    """Compile or load the Numba code before the timed loop; say so on a first run."""
+    import time
+
+    from ivpose.estimation.estimator import needs_compiling
+    from ivpose.evaluation.experiment import warm_up
+
+    if needs_compiling():
+        console.print(
+            "compiling the interval code (first run only, 1-3 minutes; not timed)...",
+            markup=False,
+            highlight=False,
+        )
+    t0 = time.perf_counter()
+    warm_up(config)
+    return time.perf_counter() - t0
+
+
+def _print_run_summary(console, out: str, scores, stats, duration: float) -> None:
+    rtf = duration / stats.wall_time if stats.wall_time > 0 else float("inf")
+    console.print(
+        f"wrote {out}: {stats.n_epochs} epochs ({stats.n_image} image), "
+        f"{stats.n_faults} faults, {stats.wall_time:.2f} s wall = {rtf:.0f}x real time",
+        markup=False,
+        highlight=False,
+    )
+    scores.print(console)
