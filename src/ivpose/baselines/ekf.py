@@ -77,6 +77,7 @@ from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
 from ivpose.model.angles import wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
+from ivpose.model.covariance import covariance_columns
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
 
@@ -607,7 +608,8 @@ def run_ekf(
         estimate before the first (re-)initialisation. ``extra``: ``n_gated``
         (detections rejected by the gate), ``reinit`` (1 on the frames where
         the filter was (re-)initialised) and, on ``ok`` epochs, the filter's
-        standard deviations ``sd_x ... sd_yaw``.
+        standard deviations ``sd_x ... sd_yaw`` and its covariance
+        ``cov_x_x ... cov_yaw_yaw`` (:mod:`ivpose.model.covariance`).
     """
     cfg = EKFConfig.from_bounds(dataset.bounds) if config is None else config
     threshold = 2.0 * dataset.bounds.pixel if dataset.bounds.pixel > 0 else 2.0
@@ -663,6 +665,7 @@ def run_ekf(
                     "n_gated": int((~accepted).sum()),
                     "reinit": reinit,
                     **{f"sd_{ax}": float(np.sqrt(ekf.P[k, k])) for k, ax in enumerate(_AXES)},
+                    **covariance_columns(ekf.P),
                 },
             )
         )

@@ -59,6 +59,7 @@ def run_command(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ivpose.estimation.estimator import EstimatorConfig, check_run_size, run_flight
+    from ivpose.estimation.protection import add_protection_levels
     from ivpose.evaluation.score import score, summarize
     from ivpose.io.dataset import load_dataset
     from ivpose.io.output import RESULT_FOLDER, check_output_folder
@@ -105,6 +106,7 @@ def run_command(
                 )
 
         epochs, stats = run_flight(ds, config, on_epoch=on_epoch)
+    add_protection_levels(epochs)
     duration = float(ds.frame_t[-1] - ds.frame_t[0]) if ds.n_frames > 1 else 0.0
     meta = {
         "wall_time_s": stats.wall_time,

@@ -174,11 +174,13 @@ def default_config() -> EstimatorConfig:
 def run_ivpose(ds: Dataset, config: EstimatorConfig) -> RunOutput:
     """Localize a (blind) dataset with the interval estimator."""
     from ivpose.estimation.estimator import run_flight
+    from ivpose.estimation.protection import add_protection_levels
 
     if ds.groundtruth is not None:
         raise ValueError("run_ivpose takes a blind dataset (see blind())")
     cpu0 = time.process_time()
     epochs, stats = run_flight(ds, config)
+    add_protection_levels(epochs)
     cpu = time.process_time() - cpu0
     info = {"n_epochs": stats.n_epochs, "n_image": stats.n_image, "n_faults": stats.n_faults}
     return RunOutput("ivpose", -1, ds.bounds.altitude, epochs, stats.wall_time, cpu, info)

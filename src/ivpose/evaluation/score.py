@@ -10,7 +10,15 @@ Rules (see ``docs/dataset-format.md``):
   ignoring epochs where that component is unbounded (counted apart);
 * errors are those of the point estimate at ``ok`` image epochs: horizontal
   ``hypot(dx, dy)`` in cm and ``|yaw error|`` wrapped to ``(-pi, pi]`` in
-  degrees. Point-estimator epochs (no hull) are scored for errors only.
+  degrees. Point-estimator epochs (no hull) are scored for errors only;
+* protection levels (extension columns ``hpl``, ``vpl``, ``ypl``): their
+  means over ``ok`` image epochs and the number of ``ok`` epochs whose true
+  error exceeds a level (:func:`protection_summary`);
+* a stated covariance (extension columns ``cov_x_x`` ... , the EKF): the
+  fraction of ``ok`` image epochs whose ±3σ box and whose 99 % χ² ellipsoid
+  (6 degrees of freedom) hold the truth, and the NEES (normalised
+  estimation error squared) mean and fraction inside the two-sided 99 % χ²
+  interval (:func:`covariance_integrity`). Angle errors are wrapped.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ import numpy as np
 
 from ivpose.io.dataset import json_ready
 from ivpose.model.angles import AXES, angle_contained, wrap_angle
+from ivpose.model.covariance import covariance_from_columns
 
 if TYPE_CHECKING:  # pragma: no cover
     from rich.console import Console
@@ -76,6 +85,8 @@ class Score:
     yaw_deg: dict[str, float]
     n_scored: int  # ok image epochs with an estimate and a truth
     not_contained_t: list[float] = field(default_factory=list)
+    protection: dict[str, Any] | None = None  # protection_summary (None: no hpl columns)
+    covariance: dict[str, Any] | None = None  # covariance_integrity (None: no cov columns)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (NaN -> None); truth-based entries only with ground truth."""
@@ -86,6 +97,9 @@ class Score:
                 "n_not_contained", "err2d_cm", "yaw_deg", "n_scored", "not_contained_t",
             ):  # fmt: skip
                 d.pop(key)
+            if d["protection"] is not None:
+                d["protection"] = {k: d["protection"][k] for k in PL_MEANS}
+            d.pop("covariance")
         return d
 
     def print(self, console: Console | None = None) -> None:
@@ -121,11 +135,34 @@ class Score:
                 ("2D error cm mean/median/p95/max", _fmt_stats(self.err2d_cm)),
                 ("yaw error deg mean/median/p95/max", _fmt_stats(self.yaw_deg)),
             ]
+        if self.protection is not None:
+            p = self.protection
+            rows.append(
+                (
+                    "mean protection level h / v / yaw",
+                    f"{_num(p['hpl_m'], 100.0)} cm / {_num(p['vpl_m'], 100.0)} cm / "
+                    f"{_num(p['ypl_rad'], 180.0 / np.pi)} deg",
+                )
+            )
+            if self.has_truth:
+                rows.append(("epochs whose error exceeds a level", str(p["n_exceeded"])))
+        if self.covariance is not None:
+            c = self.covariance
+            rows += [
+                ("stated covariance: ±3σ box holds truth", _pct(c["box3sigma_rate"])),
+                ("stated covariance: 99 % χ² ellipsoid holds truth", _pct(c["chi2_99_rate"])),
+                ("NEES mean (6 dof: 6)", _num(c["nees_mean"])),
+                ("NEES inside its 99 % χ² interval", _pct(c["nees_in_interval_rate"])),
+            ]
         return rows
 
 
 def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100.0 * x:.2f} %"
+
+
+def _num(x: float | None, scale: float = 1.0) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x * scale:.2f}"
 
 
 def _fmt_stats(s: dict[str, float]) -> str:
@@ -179,6 +216,7 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
             yaw.append(float(np.degrees(abs(wrap_angle(est[5] - truth[5])))))
     n_hit = hits["image"][0] + hits["predict"][0]
     n_all = hits["image"][1] + hits["predict"][1]
+    truth_of = dataset.truth_at if has_truth else None
     return Score(
         n_epochs=len(epochs),
         n_image=len(image),
@@ -197,7 +235,107 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
         yaw_deg=stats(yaw),
         n_scored=len(err2d),
         not_contained_t=missed,
+        protection=protection_summary(epochs, truth_of),
+        covariance=covariance_integrity(epochs, truth_of) if has_truth else None,
     )
+
+
+#: Keys of :func:`protection_summary` that need no ground truth.
+PL_MEANS = ("hpl_m", "vpl_m", "ypl_rad", "n_epochs")
+
+
+def true_errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
+    """Horizontal (m), vertical (m) and yaw (rad, wrapped) errors of an estimate."""
+    d = np.asarray(estimate, float) - np.asarray(truth, float)
+    return float(np.hypot(d[0], d[1])), abs(float(d[2])), abs(float(wrap_angle(d[5])))
+
+
+def protection_summary(epochs: Sequence[Epoch], truth_at=None) -> dict[str, Any] | None:
+    """Mean protection levels of the ``ok`` image epochs, and their violations.
+
+    Returns ``None`` when no epoch has the ``hpl``/``vpl``/``ypl`` columns.
+    With ``truth_at`` (the scorer's ground truth): ``n_exceeded``, the ``ok``
+    epochs (image and predict) whose true error exceeds one of its levels,
+    and the mean true errors of the image epochs with levels, for comparison.
+    """
+    with_pl = [e for e in epochs if e.ok and all(k in e.extra for k in ("hpl", "vpl", "ypl"))]
+    if not with_pl:
+        return None
+    image = [e for e in with_pl if e.kind == "image"]
+    levels = np.array([[e.extra[k] for k in ("hpl", "vpl", "ypl")] for e in image], float)
+    levels = levels.reshape(-1, 3)
+
+    def mean(j: int) -> float | None:
+        col = levels[np.isfinite(levels[:, j]), j]
+        return float(col.mean()) if col.size else None
+
+    out: dict[str, Any] = {
+        "hpl_m": mean(0), "vpl_m": mean(1), "ypl_rad": mean(2), "n_epochs": len(image),
+    }  # fmt: skip
+    if truth_at is None:
+        return out
+    exceeded, errs = 0, []
+    for e in with_pl:
+        truth = truth_at(e.t)
+        if truth is None or e.estimate is None:
+            continue
+        err = true_errors(e.estimate, truth)
+        levels = [float(e.extra[k]) for k in ("hpl", "vpl", "ypl")]
+        exceeded += int(any(err[j] > levels[j] for j in range(3)))
+        if e.kind == "image":
+            errs.append(err)
+    arr = np.array(errs, float).reshape(-1, 3)
+    out["n_exceeded"] = exceeded
+    out["mean_true_error"] = {
+        k: float(arr[:, j].mean()) if arr.size else None
+        for j, k in enumerate(("horizontal_m", "vertical_m", "yaw_rad"))
+    }
+    return out
+
+
+#: χ² quantiles with 6 degrees of freedom (``scipy.stats.chi2.ppf``, checked by a test):
+#: 99 % (the ellipsoid) and the two-sided 99 % interval (0.5 % and 99.5 %).
+CHI2_6DOF_99 = 16.811893829770927
+CHI2_6DOF_INTERVAL_99 = (0.6757267774554667, 18.547584178511087)
+
+
+def covariance_integrity(epochs: Sequence[Epoch], truth_at) -> dict[str, Any] | None:
+    """Integrity of a stated covariance (``cov_*`` columns) at ``ok`` image epochs.
+
+    Returns ``None`` when no epoch carries a covariance. ``box3sigma_rate``:
+    every coordinate error within 3 standard deviations; ``chi2_99_rate``:
+    ``NEES <= CHI2_6DOF_99``; ``nees_mean``; ``nees_in_interval_rate``: NEES
+    inside :data:`CHI2_6DOF_INTERVAL_99`.
+    """
+    box, ell, inside, nees = 0, 0, 0, []
+    for e in epochs:
+        if not (e.ok and e.kind == "image" and e.estimate is not None):
+            continue
+        P = covariance_from_columns(e.extra)
+        truth = truth_at(e.t)
+        if P is None or truth is None:
+            continue
+        d = np.asarray(e.estimate, float) - truth
+        d[3:] = wrap_angle(d[3:])
+        sd = np.sqrt(np.clip(np.diag(P), 0.0, None))
+        box += int(np.all(np.abs(d) <= 3.0 * sd))
+        try:
+            q = float(d @ np.linalg.solve(P, d))
+        except np.linalg.LinAlgError:
+            q = math.inf
+        nees.append(q)
+        ell += int(q <= CHI2_6DOF_99)
+        inside += int(CHI2_6DOF_INTERVAL_99[0] <= q <= CHI2_6DOF_INTERVAL_99[1])
+    n = len(nees)
+    if n == 0:
+        return None
+    return {
+        "n_epochs": n,
+        "box3sigma_rate": box / n,
+        "chi2_99_rate": ell / n,
+        "nees_mean": float(np.mean(nees)),
+        "nees_in_interval_rate": inside / n,
+    }
 
 
 def pose_error(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, np.ndarray]:
