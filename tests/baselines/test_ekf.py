@@ -354,3 +354,26 @@ def test_simulated_paper_clean_flight():
         yaw.append(abs(wrap_angle(e.estimate[5] - truth[5])))
     assert np.mean(err2d) < 0.20 and np.max(err2d) < 0.5
     assert np.degrees(np.mean(yaw)) < 2.0
+
+
+def test_epochs_carry_their_covariance(flight, tmp_path):
+    """Every ok epoch states its full covariance (symmetric, positive definite, matching
+    sd_*); it survives the result folder and the scorer measures its integrity."""
+    from ivpose.evaluation.score import score
+    from ivpose.io.results import read_results, write_results
+    from ivpose.model.covariance import covariance_from_columns
+
+    ds, _ = flight()
+    epochs = run_ekf(ds)
+    ok = [e for e in epochs if e.status == "ok"]
+    assert ok
+    for e in ok:
+        P = covariance_from_columns(e.extra)
+        assert P is not None and np.all(np.linalg.eigvalsh(P) > 0)
+        sd = [e.extra[f"sd_{ax}"] for ax in ("x", "y", "z", "roll", "pitch", "yaw")]
+        assert np.allclose(np.sqrt(np.diag(P)), sd, rtol=1e-12)
+    write_results(tmp_path / "r", ds, epochs, {})
+    back = read_results(tmp_path / "r")
+    c = score(ds, back).covariance
+    assert c is not None and c["n_epochs"] == len(ok)
+    assert 0.0 <= c["box3sigma_rate"] <= 1.0 and c["nees_mean"] > 0.0

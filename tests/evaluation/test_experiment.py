@@ -228,3 +228,29 @@ def test_seed_sweep(tmp_path):
     assert sweep["n"] == 2
     text = (out / "report.md").read_text()
     assert "Seed sweep (2 seeds: 5..6)" in text and " ± " in text
+
+
+def test_in_bound_containment_taints_until_the_next_fault():
+    """An epoch after an out-of-bound frame is out of bounds until a fault restarts."""
+    from ivpose.evaluation.experiment import in_bound_containment
+    from ivpose.model.epoch import Epoch
+
+    ds = simulate("paper-clean", seed=0, duration=1.0)
+    n = 6
+    ds.extras = {"injected_faults": [{"frame": 1, "landmark_id": 1, "kind": "outlier"}]}
+    epochs = []
+    for i in range(n):
+        t = float(ds.frame_t[i])
+        truth = ds.truth_at(t)
+        # frames 2 and 4 miss the truth; frame 3 is a fault (restart)
+        off = 1.0 if i in (2, 4) else 0.0
+        lo, hi = truth - 0.1 + off, truth + 0.1 + off
+        status = "fault" if i == 3 else "ok"
+        epochs.append(
+            Epoch(t, i, "image", status, 4, 1, *(None, None) if i == 3 else (lo, hi), None)
+        )
+    r = in_bound_containment(ds, epochs)
+    # in bounds: 0, 4, 5 (4 misses); out of bounds: 1 (the outlier frame) and 2 (after it)
+    assert (r["n_in_bounds"], r["n_out_of_bounds"]) == (3, 2)
+    assert r["containment_rate_in_bounds"] == pytest.approx(2 / 3)
+    assert r["containment_rate_out_of_bounds"] == pytest.approx(1 / 2)

@@ -215,3 +215,72 @@ def test_cli_score_bad_input(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["score", str(tmp_path / "ds"), str(tmp_path / "nowhere")])
     assert res.exit_code == 2
     assert "frames.csv line 3: duplicate frame 0" in res.output
+
+
+# ---------------------------------------------------------------------------
+# stated covariance (EKF) and protection levels
+# ---------------------------------------------------------------------------
+
+
+def test_chi2_constants_match_scipy() -> None:
+    from scipy.stats import chi2
+
+    from ivpose.evaluation.score import CHI2_6DOF_99, CHI2_6DOF_INTERVAL_99
+
+    assert CHI2_6DOF_99 == pytest.approx(chi2.ppf(0.99, 6), rel=1e-12)
+    assert CHI2_6DOF_INTERVAL_99 == pytest.approx(chi2.ppf([0.005, 0.995], 6), rel=1e-12)
+
+
+def _cov_epoch(t: float, frame: int, offset_sd: list[float], sd: float = 0.01) -> Epoch:
+    """A point-estimator epoch at the truth of ``tiny()`` offset by ``offset_sd`` sigmas."""
+    from ivpose.model.covariance import covariance_columns
+
+    truth = GT[int(t), 1:]
+    est = truth + np.asarray(offset_sd, float) * sd
+    extra = covariance_columns(np.eye(6) * sd**2)
+    return Epoch(t, frame, "image", "ok", 1, 0, None, None, est, extra)
+
+
+def test_covariance_integrity_counts_box_ellipsoid_and_nees() -> None:
+    off = [
+        [2, 0, 0, 0, 0, 0],  # inside the 3σ box, NEES 4
+        [3.5, 0, 0, 0, 0, 0],  # outside the box, NEES 12.25 < 16.81: inside the ellipsoid
+        [2.5, 2.5, 2.5, 0, 0, 0],  # inside the box, NEES 18.75: outside the ellipsoid
+        [0, 0, 0, 0, 0, 0.5],  # yaw at frame 3 (truth -178 deg): NEES 0.25, below the interval
+    ]
+    epochs = [_cov_epoch(float(i), i, o) for i, o in enumerate(off)]
+    s = score(tiny(), epochs)
+    c = s.covariance
+    assert c is not None and c["n_epochs"] == 4
+    assert c["box3sigma_rate"] == 0.75
+    assert c["chi2_99_rate"] == 0.75
+    assert c["nees_mean"] == pytest.approx((4 + 12.25 + 18.75 + 0.25) / 4)
+    assert c["nees_in_interval_rate"] == 0.5  # 4 and 12.25
+    assert score(tiny(), tiny_epochs()).covariance is None  # no cov columns: nothing claimed
+
+
+def test_covariance_integrity_wraps_angles() -> None:
+    # yaw estimate 2 pi away from truth plus 1 sigma: an error of 1 sigma, not 2 pi
+    e = _cov_epoch(3.0, 3, [0, 0, 0, 0, 0, 1])
+    e.estimate[5] += 2 * PI
+    assert score(tiny(), [e]).covariance["box3sigma_rate"] == 1.0
+
+
+def test_protection_summary_in_score_and_print() -> None:
+    from ivpose.estimation.protection import add_protection_levels
+
+    epochs = add_protection_levels(tiny_epochs())
+    s = score(tiny(), epochs)
+    p = s.protection
+    # ok image epochs with a hull and an estimate: frames 0 and 1
+    assert p["n_epochs"] == 2
+    # frame 0: estimate (0.03, 0.04) in [-0.1, 0.1] x [-0.2, 0.2] -> farthest corner (-0.1, -0.2)
+    hpl0 = np.hypot(0.13, 0.24)
+    hpl1 = np.hypot(0.6, 0.2)  # frame 1: estimate x = 1.0 in [1.4, 1.6] (outside the hull)
+    assert p["hpl_m"] == pytest.approx((hpl0 + hpl1) / 2)
+    # frame 1 misses the truth in x but its estimate is exact: no level exceeded
+    assert p["n_exceeded"] == 0
+    text_console = Console(record=True, width=120)
+    s.print(text_console)
+    assert "mean protection level" in text_console.export_text()
+    assert "protection" in s.to_dict()

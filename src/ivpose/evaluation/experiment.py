@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ivpose.evaluation.score import Score, score, summarize
+from ivpose.evaluation.score import Score, contains, score, summarize
 from ivpose.io.dataset import json_ready, load_dataset, write_dataset
 from ivpose.io.results import read_results, write_results
 from ivpose.model.epoch import Epoch
@@ -84,9 +84,12 @@ PAPER_TABLE2: dict[float, dict[str, float]] = {
 }  # fmt: skip
 
 #: Methods of Table I, in display order.
-METHODS = ("ivpose", "ekf", "pnp", "pnp-ransac")
+METHODS = ("ivpose", "hybrid", "ekf", "pnp", "pnp-ransac")
+#: Methods whose epochs carry the guaranteed domain (the same domains, two estimates).
+HULL_METHODS = ("ivpose", "hybrid")
 METHOD_LABELS = {
     "ivpose": "ivpose (ours)",
+    "hybrid": "ivpose hybrid",
     "ekf": "EKF",
     "pnp": "PnP",
     "pnp-ransac": "PnP-RANSAC",
@@ -297,6 +300,8 @@ def table1_row(sc: Score, run: RunOutput, duration: float) -> dict[str, Any]:
         "n_scored": sc.n_scored,
         "containment_rate": sc.containment_rate,
         "containment_rate_image": sc.containment_rate_image,
+        "covariance": sc.covariance,
+        "protection": sc.protection,
         "wall_time_s": run.wall_time,
         "cpu_time_s": run.cpu_time,
         "real_time_factor": _per(duration, run.wall_time),
@@ -379,6 +384,39 @@ def fault_detection(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, Any]:
         "n_missed": len(faulty - flagged),
         "n_false_alarms": len(flagged - faulty),
         "n_injected_detections": len(injected),
+    }
+
+
+def in_bound_containment(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, Any]:
+    """Containment of the ``ok`` image epochs whose measurements all respected their bounds.
+
+    The guarantee holds when every measurement used respects its bound. The
+    domain of an image epoch depends on every frame since the last restart
+    (a fault: the next image epoch starts from its own prior) through the
+    prediction, so an epoch counts as *in bounds* when no frame since then,
+    itself included, carries an injected out-of-bound detection
+    (``ds.extras["injected_faults"]``; sensor rows are always in bounds in the
+    simulator). Returns the counts and rates of both groups.
+    """
+    bad = {int(f["frame"]) for f in ds.extras.get("injected_faults", []) or []}
+    tainted = False
+    hits = {True: [0, 0], False: [0, 0]}  # in bounds -> [contained, scored]
+    for e in sorted((e for e in epochs if e.kind == "image"), key=lambda e: e.t):
+        if not e.ok:
+            tainted = False
+            continue
+        tainted |= int(e.frame) in bad
+        truth = ds.truth_at(e.t)
+        if truth is None or e.lo is None:
+            continue
+        inside = contains(np.asarray(e.lo, float), np.asarray(e.hi, float), truth)
+        hits[not tainted][0] += int(inside)
+        hits[not tainted][1] += 1
+    return {
+        "n_in_bounds": hits[True][1],
+        "containment_rate_in_bounds": _per(hits[True][0], hits[True][1]),
+        "n_out_of_bounds": hits[False][1],
+        "containment_rate_out_of_bounds": _per(hits[False][0], hits[False][1]),
     }
 
 
@@ -599,6 +637,8 @@ def run_paper_experiment(
         sc = write_and_score(out, o, loaded[s, b], ds_dirs[s, b], cmeta, rel)
         if math.isclose(b, REFERENCE_ALTITUDE):
             table1[s][o.method] = table1_row(sc, o, flight_duration(loaded[s, b]))
+            if o.method in HULL_METHODS:
+                table1[s][o.method].update(in_bound_containment(loaded[s, b], o.epochs))
         if o.method == "ivpose":
             table2[s][altitude_label(b)] = {"altitude_bound_m": b, **table2_row(sc, o)}
         if s == seed:
@@ -669,7 +709,14 @@ def run_paper_experiment(
         "max_px": float(err_inf.max()) if err_inf.size else None,
         "median_px": float(np.median(err_inf)) if err_inf.size else None,
     }
+    frame0 = int(ds_ref.frame_ids[0])
     paving_info = {
+        "frame": frame0,
+        "injected_faults": [
+            {"landmark_id": int(f["landmark_id"]), "error_px": float(f["error"])}
+            for f in injected
+            if int(f["frame"]) == frame0
+        ],
         "n_boxes": paving.n_boxes,
         "hull_lo": paving.hull()[0].tolist() if paving.n_boxes else None,
         "hull_hi": paving.hull()[1].tolist() if paving.n_boxes else None,

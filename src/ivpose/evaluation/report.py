@@ -20,7 +20,21 @@ if TYPE_CHECKING:  # pragma: no cover
 #: A table: title, header, rows (all cells already formatted as text).
 Table = tuple[str, list[str], list[list[str]]]
 
-LABELS = {"ivpose": "ivpose (ours)", "ekf": "EKF", "pnp": "PnP", "pnp-ransac": "PnP-RANSAC"}
+LABELS = {
+    "ivpose": "ivpose centre (ours)",
+    "hybrid": "ivpose hybrid (ours)",
+    "ekf": "EKF",
+    "pnp": "PnP",
+    "pnp-ransac": "PnP-RANSAC",
+}
+#: What each method states about its error (the uncertainty whose containment is measured).
+STATED = {
+    "ivpose": "guaranteed domain (hull)",
+    "hybrid": "guaranteed domain (hull)",
+    "ekf": "±3σ box of its covariance",
+    "pnp": "nothing",
+    "pnp-ransac": "nothing",
+}
 PAPER_LABELS = {"ivpose": "paper: ours", "ekf": "paper: EKF"}
 STATS = ("mean", "median", "p95", "max")
 TABLE2_ROWS = (
@@ -87,10 +101,15 @@ def table1_extra(result: dict, sweep: bool = False) -> Table:
         if method not in tab:
             continue
         r = tab[method]
+        cov = r.get("covariance") or {}
+        box = cov.get("box3sigma_rate")  # a point estimator's stated uncertainty (EKF)
         row = [
             LABELS[method],
-            fmt(r["containment_rate"], d, pct=True),
-            fmt(r["containment_rate_image"], d, pct=True),
+            fmt(r["containment_rate"] if box is None else box, d, pct=True),
+            fmt(r["containment_rate_image"] if box is None else box, d, pct=True),
+            fmt(r.get("containment_rate_in_bounds"), d, pct=True),
+            fmt(cov.get("chi2_99_rate"), d, pct=True),
+            fmt(cov.get("nees_mean"), 1),
             fmt(r["fault_rate"], d, pct=True),
             fmt(r["n_faults"], 1 if sweep else 0),
             fmt(r["n_image"], 0),
@@ -101,18 +120,66 @@ def table1_extra(result: dict, sweep: bool = False) -> Table:
         ]
         rows.append(row)
     paper_fault = fmt(result["paper"]["fault_rate"], 1, pct=True)
-    rows.append(["paper: ours", "-", "-", paper_fault, "-", "545", "-", "-", "-", "-"])
+    rows.append(["paper: ours", *["-"] * 5, paper_fault, "-", "545", "-", "-", "-", "-"])
     header = [
-        "method", "contained (all)", "contained (image)", "fault rate", "faults", "images",
+        "method", "contained (all)", "contained (image)", "contained (in-bound epochs)",
+        "χ² 99 % ellipsoid", "NEES mean", "fault rate", "faults", "images",
         "wall (s)", "CPU (s)", "x real time (wall)", "x real time (CPU)",
     ]  # fmt: skip
     if sweep:  # narrower: no image count, no wall-clock columns (they measure the load)
-        keep = [0, 1, 2, 3, 4, 7, 9]
+        keep = [0, 1, 2, 3, 4, 5, 6, 7, 10, 12]
         header = [header[j] for j in keep]
         rows = [[r[j] for j in keep] for r in rows]
     title = "Table I (cont.) - guarantee, faults (empty set / no solution) and run time"
     title += " (mean ± std)" if sweep else ""
     return title, header, rows
+
+
+def table_integrity(result: dict, sweep: bool = False) -> Table:
+    """What each method states about its error, how often it holds, protection levels."""
+    tab = _source(result, sweep, "table1")
+    d = 1 if sweep else 2
+    rows = []
+    for method in LABELS:
+        if method not in tab:
+            continue
+        r = tab[method]
+        cov = r.get("covariance") or {}
+        pl = r.get("protection") or {}
+        err = pl.get("mean_true_error") or {}
+        holds = cov.get("box3sigma_rate") if cov else r.get("containment_rate_image")
+        rows.append(
+            [
+                LABELS[method],
+                STATED[method],
+                fmt(holds, d, pct=True),
+                fmt(r.get("containment_rate_in_bounds"), d, pct=True),
+                fmt(r.get("containment_rate_out_of_bounds"), d, pct=True),
+                fmt(cov.get("nees_in_interval_rate"), d, pct=True),
+                _scaled(pl.get("hpl_m"), 100.0),
+                _scaled(err.get("horizontal_m"), 100.0),
+                _scaled(pl.get("ypl_rad"), 180.0 / math.pi),
+                _scaled(err.get("yaw_rad"), 180.0 / math.pi),
+                fmt(pl.get("n_exceeded"), 1 if sweep else 0),
+            ]
+        )
+    header = [
+        "method", "stated uncertainty", "holds the truth (image)", "in-bound epochs",
+        "other epochs", "NEES in 99 % interval", "mean HPL (cm)", "mean 2D error (cm)",
+        "mean YPL (deg)", "mean yaw error (deg)", "error > level",
+    ]  # fmt: skip
+    title = "Table I (integrity) - stated uncertainty, containment and protection levels"
+    title += " (mean ± std)" if sweep else ""
+    return title, header, rows
+
+
+def _scaled(value: Any, k: float) -> str:
+    """``fmt`` of ``value * k`` (plain numbers or sweep leaves)."""
+    if isinstance(value, dict):
+        m, sd = value.get("mean"), value.get("std")
+        value = {"mean": None if m is None else m * k, "std": None if sd is None else sd * k}
+        return fmt(value)
+    return fmt(None if value is None else value * k)
 
 
 def table2(result: dict, sweep: bool = False) -> Table:
@@ -146,9 +213,12 @@ def _pretty(label: str) -> str:
 
 def tables(result: dict) -> list[Table]:
     """Every table of the report, in order."""
-    out = [table1(result), table1_extra(result), table2(result)]
+    out = [table1(result), table1_extra(result), table_integrity(result), table2(result)]
     if result.get("sweep"):
-        out += [table1(result, True), table1_extra(result, True), table2(result, True)]
+        out += [
+            table1(result, True), table1_extra(result, True), table_integrity(result, True),
+            table2(result, True),
+        ]  # fmt: skip
     return out
 
 
@@ -292,11 +362,20 @@ def render(result: dict) -> str:
         "",
         markdown_table(table1(result)),
         markdown_table(table1_extra(result)),
+        markdown_table(table_integrity(result)),
     ]
     parts += [*_ranking_lines(result), ""]
     parts += [
-        "Containment: fraction of `ok` epochs whose hull holds the true pose (interval "
-        "method only). Fault rate: image epochs with an empty solution set (ivpose), "
+        "Containment: fraction of `ok` epochs whose stated uncertainty holds the true pose: "
+        "the hull of the guaranteed domain (ivpose; the centre and the hybrid share it), the "
+        "±3σ box of the covariance (EKF; also its 99 % χ² ellipsoid, 6 degrees of freedom, and "
+        "its NEES, 6 when consistent); PnP states nothing. *In-bound epochs*: ivpose's image "
+        "epochs for which no frame since the last restart (fault), itself included, has an "
+        "injected out-of-bound detection - the epochs the guarantee is about; *other epochs* "
+        "used an out-of-bound detection that was not detected. Protection levels (HPL, YPL) "
+        "bound the error of the reported estimate whenever the domain holds the truth; "
+        "*error > level* counts the ok epochs where the error exceeded one (only possible "
+        "outside the guarantee). Fault rate: image epochs with an empty solution set (ivpose), "
         "without an initialised filter (EKF) or without a PnP solution (PnP).",
         "",
         "## Fault detection (ivpose, ±1 mm)",
@@ -315,6 +394,7 @@ def render(result: dict) -> str:
             "",
             markdown_table(table1(result, True)),
             markdown_table(table1_extra(result, True)),
+            markdown_table(table_integrity(result, True)),
             markdown_table(table2(result, True)),
         ]
         fd = result["sweep"].get("fault_detection") or {}
@@ -330,7 +410,8 @@ def render(result: dict) -> str:
     captions = {
         "fig6": "Fig. 6 - tracking error of every detection against the reprojection of "
         "the true pose, with the ±4.5 px bound",
-        "fig7": "Fig. 7 - pose subpaving at t = 0 s projected on x-y and ψ-y, true pose marked",
+        "fig7": "Fig. 7 - pose subpaving at t = 0 s projected on x-y and ψ-y, true pose marked"
+        + _fig7_note(result.get("subpaving_t0") or {}, result["bounds"]["pixel"]),
         "fig8": "Fig. 8 - bounds (blue) and midpoint error (black) of x, y, ψ relative to "
         "the ground truth at image epochs; gaps are faults",
         "fig9": "Fig. 9 - fault detections (empty sets) against the injected tracking failures",
@@ -348,6 +429,21 @@ def render(result: dict) -> str:
         parts += [f"- `seeds/seed<N>/` - datasets and results of seeds {seeds[1]}..{seeds[-1]}"]
     parts += ["- `experiment.json` - every number of this report", ""]
     return "\n".join(parts)
+
+
+def _fig7_note(info: dict, bound: float) -> str:
+    """Whether Fig. 7's frame holds an injected out-of-bound detection (and the truth)."""
+    faults = info.get("injected_faults")
+    if faults is None:
+        return ""
+    if not faults:
+        return " (every detection of this frame within its bound)"
+    what = ", ".join(f"landmark {f['landmark_id']}: {f['error_px']:.1f} px" for f in faults)
+    held = "holds" if info.get("contains_truth") else "does not hold"
+    return (
+        f" - this frame has an injected out-of-bound detection ({what}, bound "
+        f"±{bound:g} px), so the guarantee does not apply; the subpaving {held} the truth"
+    )
 
 
 def write_report(path: str | Path, result: dict) -> Path:
