@@ -281,3 +281,33 @@ def test_cli_simulate_bad_input_exit_2(tmp_path: Path) -> None:
     assert res.exit_code == 2
     assert "unknown scenario" in res.output
     assert not out.exists()
+
+
+def test_correlated_errors_are_a_gauss_markov_bias_inside_the_bound():
+    """paper-correlated: every detection within its bound (no injected fault), errors
+    correlated over frames as exp(-dt / tau) predicts, with the stated spread."""
+    from ivpose.sim.simulate import correlated_errors
+
+    rng = np.random.default_rng(3)
+    t = np.arange(20000) * 0.1
+    e = correlated_errors(rng, t, 3, sigma=1.6, tau=1.5, jitter=0.0, limit=np.inf)
+    x = e[:, :, 0].ravel(order="F")
+    assert np.std(e) == pytest.approx(1.6, rel=0.05)
+    lag = 5  # 0.5 s apart
+    r = np.corrcoef(e[:-lag, :, :].ravel(), e[lag:, :, :].ravel())[0, 1]
+    assert r == pytest.approx(np.exp(-0.5 / 1.5), abs=0.03)
+    assert np.isfinite(x).all()
+    clipped = correlated_errors(rng, t[:500], 3, sigma=1.6, tau=1.5, jitter=0.5, limit=2.0)
+    assert np.max(np.abs(clipped)) <= 2.0
+
+    ds, _ = simulate_with_truth("paper-correlated", seed=0, duration=10.0)
+    assert ds.extras["injected_faults"] == []
+    err = []
+    index = {int(k): j for j, k in enumerate(ds.landmark_ids)}
+    true_lm = np.array(SCENARIOS["paper-correlated"].landmarks, float)
+    for i, (ids, uv) in enumerate(ds.detections):
+        truth = ds.truth_at(float(ds.frame_t[i]))
+        err.append(uv - ds.camera.project(truth, true_lm[[index[int(k)] for k in ids]]))
+    err = np.concatenate(err)
+    assert np.max(np.abs(err)) < ds.bounds.pixel
+    assert 1.0 < np.std(err) < 2.2

@@ -232,8 +232,13 @@ class Scenario:
     """What to simulate: camera, true landmarks (ids 1..L) and pixel error model.
 
     ``pixel_model`` is ``"tracking"`` (truncated Gaussian inside the bound,
-    plus out-of-bound outliers at ``outlier_rate`` and bursts) or
-    ``"uniform"`` (uniform strictly inside ``uniform_fraction * pixel``).
+    plus out-of-bound outliers at ``outlier_rate`` and bursts),
+    ``"uniform"`` (uniform strictly inside ``uniform_fraction * pixel``) or
+    ``"correlated"`` (a blob tracker's drifting error: per landmark and image
+    axis a first-order Gauss-Markov bias of standard deviation
+    ``bias_sigma`` px and correlation time ``bias_tau`` s, plus white jitter
+    of ``jitter_sigma`` px, the sum clipped to ``uniform_fraction * pixel``;
+    :func:`correlated_errors`).
     """
 
     description: str
@@ -246,6 +251,9 @@ class Scenario:
     n_random_bursts: int = 0
     detect_prob: float = 1.0
     flight: Flight = field(default_factory=Flight)
+    bias_sigma: float = 1.6
+    bias_tau: float = 1.5
+    jitter_sigma: float = 0.5
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -269,6 +277,15 @@ SCENARIOS: dict[str, Scenario] = {
         outlier_rate=0.025,
         fixed_bursts=(16.0, 16.4, 16.8, 17.2, 20.0, 20.3, 30.0, 30.4, 30.8, 45.0, 45.3),
         n_random_bursts=8,
+    ),
+    "paper-correlated": Scenario(
+        "paper flight, blob-tracker errors inside the bound: per landmark and axis a "
+        "Gauss-Markov bias (1.6 px, 1.5 s correlation time) plus 0.5 px white jitter, "
+        "clipped to 0.98 x bound",
+        PAPER_CAMERA,
+        PAPER_LANDMARKS,
+        pixel_model="correlated",
+        uniform_fraction=0.98,
     ),
     "paper-clean": Scenario(
         "paper flight, every error strictly inside its bound (pixels uniform in 0.9 x bound)",
@@ -461,10 +478,47 @@ def _plan_bursts(rng, sc: Scenario, duration: float, t_frames: np.ndarray, idx: 
     return bursts
 
 
-def _pixel_errors(rng, sc: Scenario, bounds: Bounds, idx, uvs, bursts) -> list[np.ndarray]:
+def correlated_errors(
+    rng: np.random.Generator,
+    t: np.ndarray,
+    n_landmarks: int,
+    sigma: float,
+    tau: float,
+    jitter: float,
+    limit: float,
+) -> np.ndarray:
+    """Time-correlated tracker errors ``(n_frames, n_landmarks, 2)`` in pixels.
+
+    Per landmark and image axis, a stationary first-order Gauss-Markov bias
+    (exact discretisation at the frame times ``t``:
+    ``b_k = phi b_(k-1) + sqrt(1 - phi^2) sigma w_k``, ``phi = exp(-dt / tau)``,
+    ``b_0 ~ N(0, sigma)``) plus white Gaussian jitter of standard deviation
+    ``jitter``, the sum clipped to ``[-limit, limit]``.
+    """
+    n = len(t)
+    bias = np.empty((n, n_landmarks, 2))
+    if n:
+        bias[0] = rng.normal(0.0, sigma, (n_landmarks, 2))
+    for k in range(1, n):
+        phi = np.exp(-(t[k] - t[k - 1]) / tau)
+        bias[k] = phi * bias[k - 1] + np.sqrt(1.0 - phi**2) * sigma * rng.normal(
+            0.0, 1.0, (n_landmarks, 2)
+        )
+    return np.clip(bias + rng.normal(0.0, jitter, bias.shape), -limit, limit)
+
+
+def _pixel_errors(
+    rng, sc: Scenario, bounds: Bounds, idx, uvs, bursts, t_frames: np.ndarray
+) -> list[np.ndarray]:
     """Measured-minus-true pixel errors per frame (see the module docs)."""
     if sc.pixel_model == "uniform":
         return [_uniform(rng, sc.uniform_fraction * bounds.pixel, uv.shape) for uv in uvs]
+    if sc.pixel_model == "correlated":
+        err = correlated_errors(
+            rng, t_frames, len(sc.landmarks), sc.bias_sigma, sc.bias_tau, sc.jitter_sigma,
+            sc.uniform_fraction * bounds.pixel,
+        )  # fmt: skip
+        return [err[i, sel] for i, sel in enumerate(idx)]
     errors = [_truncnorm(rng, TRACKING_SIGMA, bounds.pixel, uv.shape) for uv in uvs]
     in_burst = {(i, b.landmark) for b in bursts for i in b.frames}
     for i, (sel, uv) in enumerate(zip(idx, uvs, strict=True)):
@@ -516,6 +570,21 @@ def _sensor_rows(rng, fine: FlightState, clock: _Clock, bounds: Bounds):
     return np.column_stack([t, att]), np.column_stack([t, alt]), truth
 
 
+def _pixel_noise_text(sc: Scenario) -> str:
+    if sc.pixel_model == "tracking":
+        return (
+            f"truncated Gaussian sigma={TRACKING_SIGMA} px inside +-pixel bound; "
+            f"outliers 5-10 px with rate {sc.outlier_rate}; bursts of 20-60 px"
+        )
+    if sc.pixel_model == "correlated":
+        return (
+            f"per landmark and axis Gauss-Markov bias sigma={sc.bias_sigma} px, "
+            f"tau={sc.bias_tau} s, plus white jitter sigma={sc.jitter_sigma} px, "
+            f"clipped to +-{sc.uniform_fraction} x pixel bound"
+        )
+    return f"uniform in +-{sc.uniform_fraction} x pixel bound"
+
+
 def _metadata(name, sc, seed, dur, lm, bursts, t_frames) -> dict:
     """The ``simulation:`` extension block of dataset.yaml."""
     return {
@@ -527,12 +596,7 @@ def _metadata(name, sc, seed, dur, lm, bursts, t_frames) -> dict:
         "noise": {
             "sensors": f"uniform in +-{NOISE_FRACTION} x bound (velocity: row midrange + "
             "uniform in the margin left to 0.8 x bound over the row interval)",
-            "pixels": (
-                f"truncated Gaussian sigma={TRACKING_SIGMA} px inside +-pixel bound; "
-                f"outliers 5-10 px with rate {sc.outlier_rate}; bursts of 20-60 px"
-                if sc.pixel_model == "tracking"
-                else f"uniform in +-{sc.uniform_fraction} x pixel bound"
-            ),
+            "pixels": _pixel_noise_text(sc),
         },
         "true_landmarks": [
             {"id": i + 1, "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
@@ -579,7 +643,7 @@ def simulate_with_truth(
     lm = np.array(sc.landmarks, float)
     idx, uv_true = _detect(rngs[0], sc, frame_pose, lm)
     bursts = _plan_bursts(rngs[1], sc, dur, t_frames, idx)
-    errors = _pixel_errors(rngs[2], sc, bounds, idx, uv_true, bursts)
+    errors = _pixel_errors(rngs[2], sc, bounds, idx, uv_true, bursts, t_frames)
     attitude, altitude, truth = _sensor_rows(rngs[3], fine, clock, bounds)
     velocity = _velocity_rows(rngs[4], fine, clock, bounds)
     lm_meas = lm + _uniform(rngs[5], NOISE_FRACTION * bounds.landmark, lm.shape)
