@@ -25,7 +25,18 @@ ALLOWED: dict[str, set[str]] = {
     "baselines": {"model"},
     "sim": {"model", "io"},
     "vision": {"interval", "model", "sets", "estimation", "io"},
-    "evaluation": {"interval", "model", "sets", "estimation", "io", "baselines", "sim", "vision"},
+    "fusion": {"interval", "model", "sets", "estimation", "baselines"},
+    "evaluation": {
+        "interval",
+        "model",
+        "sets",
+        "estimation",
+        "io",
+        "baselines",
+        "sim",
+        "vision",
+        "fusion",
+    },  # fmt: skip
     "bench": {
         "interval",
         "model",
@@ -35,6 +46,7 @@ ALLOWED: dict[str, set[str]] = {
         "baselines",
         "sim",
         "vision",
+        "fusion",
         "evaluation",
     },  # fmt: skip
     "cli": {
@@ -46,6 +58,7 @@ ALLOWED: dict[str, set[str]] = {
         "baselines",
         "sim",
         "vision",
+        "fusion",
         "evaluation",
         "bench",
     },  # fmt: skip

@@ -254,3 +254,25 @@ def test_in_bound_containment_taints_until_the_next_fault():
     assert (r["n_in_bounds"], r["n_out_of_bounds"]) == (3, 2)
     assert r["containment_rate_in_bounds"] == pytest.approx(2 / 3)
     assert r["containment_rate_out_of_bounds"] == pytest.approx(1 / 2)
+
+
+@pytest.mark.slow
+def test_integrity_columns_in_table1_and_report(demo):
+    """Table I states the EKF's integrity, ivpose's in-bound containment, protection levels,
+    and the hybrid shares ivpose's domains; the report shows them and Fig. 7's frame status."""
+    out, data, _ = demo
+    t1 = _table1(data)
+    cov = t1["ekf"]["covariance"]
+    assert cov is not None and 0.0 <= cov["box3sigma_rate"] <= 1.0 and cov["nees_mean"] > 0
+    assert t1["hybrid"]["containment_rate"] == t1["ivpose"]["containment_rate"]
+    for m in ("ivpose", "hybrid"):
+        assert t1[m]["containment_rate_in_bounds"] == 1.0  # the guarantee, on this flight
+        assert t1[m]["protection"]["n_exceeded"] <= t1[m]["n_image"]
+        assert t1[m]["protection"]["hpl_m"] > t1[m]["protection"]["mean_true_error"]["horizontal_m"]
+    text = (out / "report.md").read_text()
+    assert "Table I (integrity)" in text and "±3σ box of its covariance" in text
+    info = data["subpaving_t0"]
+    assert ("injected out-of-bound detection" in text) == bool(info["injected_faults"])
+    ds = load_dataset(out / "dataset")
+    frame0 = [f for f in ds.extras["injected_faults"] if f["frame"] == int(ds.frame_ids[0])]
+    assert len(frame0) == len(info["injected_faults"])

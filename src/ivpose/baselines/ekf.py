@@ -68,7 +68,7 @@ on the next such frame with at least 4 detections (the epoch carries
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -583,7 +583,10 @@ def velocity_segments(
 
 
 def run_ekf(
-    dataset: Dataset, config: EKFConfig | None = None, x0: np.ndarray | None = None
+    dataset: Dataset,
+    config: EKFConfig | None = None,
+    x0: np.ndarray | None = None,
+    after_frame: Callable[[int, EKF | None], tuple[EKF | None, dict]] | None = None,
 ) -> list[Epoch]:
     """Run the EKF over a dataset: one ``image`` epoch per frame.
 
@@ -598,6 +601,11 @@ def run_ekf(
         :meth:`EKFConfig.initial_covariance`), e.g. a surveyed take-off pose.
         Default: PnP at the first frame where it succeeds. Comparisons must
         not pass ground truth here (the tests use it to check convergence).
+    after_frame : callable, optional
+        ``after_frame(i, ekf) -> (ekf, extra)``, called after the updates of
+        frame ``i`` with the filter (``None`` while uninitialised). It may
+        change the filter's state, replace it or initialise it (a constrained
+        filter: :mod:`ivpose.fusion.hybrid`); ``extra`` is added to the epoch.
 
     Returns
     -------
@@ -635,22 +643,24 @@ def run_ekf(
             if sol is not None:
                 ekf = EKF(dataset.camera, cfg, sol.pose)
                 reinit, starved = 1, 0
-        if ekf is None:
-            epochs.append(Epoch(t, frame, "image", "fault", 0, 0, extra={"reinit": 0}))
-            continue
-        z, roll, pitch = dataset.sensor_prior(i)
-        ekf.update_sensors(
-            z if cfg.use_altitude else None,
-            roll if cfg.use_attitude else None,
-            pitch if cfg.use_attitude else None,
-        )
         accepted = np.zeros(0, bool)
-        if len(pts):
-            accepted, _ = ekf.update_landmarks(pts, uv)
-            starved = starved + 1 if not accepted.any() else 0
-        if not ekf.healthy:
-            ekf = None
-            epochs.append(Epoch(t, frame, "image", "fault", 0, 0, extra={"reinit": reinit}))
+        if ekf is not None:
+            z, roll, pitch = dataset.sensor_prior(i)
+            ekf.update_sensors(
+                z if cfg.use_altitude else None,
+                roll if cfg.use_attitude else None,
+                pitch if cfg.use_attitude else None,
+            )
+            if len(pts):
+                accepted, _ = ekf.update_landmarks(pts, uv)
+                starved = starved + 1 if not accepted.any() else 0
+            if not ekf.healthy:
+                ekf = None
+        info: dict = {}
+        if after_frame is not None:
+            ekf, info = after_frame(i, ekf)
+        if ekf is None:
+            epochs.append(Epoch(t, frame, "image", "fault", 0, 0, extra={"reinit": reinit, **info}))
             continue
         epochs.append(
             Epoch(
@@ -666,6 +676,7 @@ def run_ekf(
                     "reinit": reinit,
                     **{f"sd_{ax}": float(np.sqrt(ekf.P[k, k])) for k, ax in enumerate(_AXES)},
                     **covariance_columns(ekf.P),
+                    **info,
                 },
             )
         )

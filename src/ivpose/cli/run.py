@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
 from ivpose.cli.app import FORCE_HELP, app, fail
+from ivpose.fusion import Estimate
 
 
 def _parse_eps(text: str | None):
@@ -51,6 +54,14 @@ def run_command(
     hull_relax: float = typer.Option(
         1.0, "--hull-relax", help="1: exact hull at eps; 2: ~1.3x faster, hulls a few % wider."
     ),
+    estimate: Annotated[
+        Estimate,
+        typer.Option(
+            "--estimate",
+            help="Point estimate in x..yaw: hybrid (the EKF kept inside the guaranteed domain; "
+            "the centre goes to centre_* columns) or centre (the domain's centre).",
+        ),
+    ] = Estimate.HYBRID,
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("result folder")),
 ) -> None:
@@ -106,6 +117,13 @@ def run_command(
                 )
 
         epochs, stats = run_flight(ds, config, on_epoch=on_epoch)
+    hybrid_s = 0.0
+    if estimate is Estimate.HYBRID:
+        from ivpose.fusion.hybrid import run_hybrid
+
+        t_h = time.perf_counter()
+        epochs = run_hybrid(ds, epochs)
+        hybrid_s = time.perf_counter() - t_h
     add_protection_levels(epochs)
     duration = float(ds.frame_t[-1] - ds.frame_t[0]) if ds.n_frames > 1 else 0.0
     meta = {
@@ -115,6 +133,8 @@ def run_command(
         "predict_rate_hz": config.predict_rate,
         "eps": config.eps.tolist(),
         "fault_policy": fault_policy,
+        "estimate": str(estimate),
+        "hybrid_wall_s": hybrid_s,
         "warmup_s": warmup_s,
     }
     try:

@@ -88,7 +88,7 @@ METHODS = ("ivpose", "hybrid", "ekf", "pnp", "pnp-ransac")
 #: Methods whose epochs carry the guaranteed domain (the same domains, two estimates).
 HULL_METHODS = ("ivpose", "hybrid")
 METHOD_LABELS = {
-    "ivpose": "ivpose (ours)",
+    "ivpose": "ivpose centre",
     "hybrid": "ivpose hybrid",
     "ekf": "EKF",
     "pnp": "PnP",
@@ -230,12 +230,34 @@ def warm_up(config: EstimatorConfig, scenario: str = "paper") -> float:
     return _WARMUP["ivpose"]
 
 
+def run_hybrid_output(ds: Dataset, ivpose: RunOutput) -> RunOutput:
+    """The hybrid estimate (:func:`ivpose.fusion.hybrid.run_hybrid`) on ivpose's domains.
+
+    Its time is ivpose's plus the filter's.
+    """
+    from ivpose.estimation.protection import add_protection_levels
+    from ivpose.fusion.hybrid import run_hybrid
+
+    if ds.groundtruth is not None:
+        raise ValueError("run_hybrid_output takes a blind dataset (see blind())")
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    epochs = add_protection_levels(run_hybrid(ds, ivpose.epochs))
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    info = {"hybrid_wall_s": wall, "n_reinit": sum(e.extra.get("hybrid_reinit", 0) for e in epochs)}
+    return RunOutput(
+        "hybrid", -1, ds.bounds.altitude, epochs, ivpose.wall_time + wall,
+        ivpose.cpu_time + cpu, info,
+    )  # fmt: skip
+
+
 def _work(task: _Task) -> list[RunOutput]:
     """Worker entry point (module level so that it pickles)."""
     if task.kind == "ivpose":
         warm = warm_up(task.config)
         outs = [run_ivpose(task.dataset, task.config)]
         outs[0].info["warmup_s"] = warm
+        if math.isclose(task.altitude_bound, REFERENCE_ALTITUDE):
+            outs.append(run_hybrid_output(task.dataset, outs[0]))
     else:
         outs = run_baselines(task.dataset)
     for out in outs:
@@ -436,7 +458,7 @@ def write_and_score(
         "cpu_time_s": run.cpu_time,
         "real_time_factor": _per(duration, run.wall_time),
         "dataset": str(ds_dir.relative_to(out)),
-        **({"estimator": config_meta} if run.method == "ivpose" else {}),
+        **({"estimator": config_meta} if run.method in HULL_METHODS else {}),
         **({"info": run.info} if run.info else {}),
     }
     folder = out / rel

@@ -1,0 +1,230 @@
+"""The hybrid point estimate: a filter kept inside the guaranteed domain.
+
+The project's EKF (:mod:`ivpose.baselines.ekf`) runs alongside the set
+estimator on the same measurements. After each frame's updates the filter is
+confronted with that frame's guaranteed domain (the hull of the set
+estimator's image epoch, which holds the true pose whenever every measurement
+respects its bound):
+
+* **inside**: nothing changes;
+* **outside, by at most** ``n_sigma`` of its own standard deviations on every
+  bounded coordinate: its state is *projected* into the hull (each coordinate
+  clipped to ``[lo, hi]``; an angle outside its interval modulo 2π moves to
+  the nearer end, then is wrapped to ``[-π, π)``), covariance unchanged, and
+  the filter continues from there (``hybrid_projected = 1``);
+* **outside by more** on some coordinate (the domain proves the filter
+  wrong), or not initialised yet while the domain is bounded: the filter is
+  *re-initialised* from the domain: state = hull centre, covariance = that of
+  the uniform law on the hull, ``diag(width² / 12)`` (``hybrid_reinit = 1``).
+
+Coordinates the domain does not bound, and frames where the set estimator
+reports a fault, leave the filter alone. Predict epochs get the last image
+state propagated with the measured velocities (:meth:`EKF.predict` on a copy)
+and projected into their own hull. Ground truth is never read.
+
+The reported estimate lies in the hull, so its error is within the
+protection levels whenever the domain holds the truth, and is the filter's
+whenever the filter agrees with the domain.
+
+Why a layer of its own (``fusion``): it needs both the set estimator's
+output (``estimation``) and the EKF (``baselines``), which are independent
+layers. Moving the EKF into ``estimation`` would tie the guaranteed layer to
+OpenCV (the EKF starts from PnP) and to a filter with no guarantee; putting
+the hybrid in ``evaluation`` would make ``ivpose run`` depend on the scoring
+layer. ``run_ekf`` takes a hook (``after_frame``) so that the EKF loop is not
+duplicated here.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf, velocity_segments
+from ivpose.fusion import Estimate
+from ivpose.model.angles import TWO_PI, angle_contained, wrap_angle
+from ivpose.model.epoch import Epoch
+from ivpose.model.flight import Dataset
+
+#: Centre columns written next to a hybrid estimate (the spec's default estimate).
+CENTRE_COLUMNS = tuple(f"centre_{ax}" for ax in ("x", "y", "z", "roll", "pitch", "yaw"))
+#: Smallest standard deviation of a re-initialised filter (m, rad).
+MIN_SIGMA = 1e-6
+
+
+def _angle_gap(a: float, lo: float, hi: float) -> tuple[float, float]:
+    """Distance (rad) from angle ``a`` to ``[lo, hi]`` modulo 2π, and the nearest point."""
+    if hi - lo >= TWO_PI or bool(angle_contained(lo, hi, a)):
+        return 0.0, a
+    to_lo = abs(float(wrap_angle(lo - a)))
+    to_hi = abs(float(wrap_angle(a - hi)))
+    return (to_lo, lo) if to_lo <= to_hi else (to_hi, hi)
+
+
+def outside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per coordinate, the distance from ``x`` to ``[lo, hi]`` and the projection of ``x``.
+
+    Unbounded coordinates (an infinite bound; an angle interval 2π wide or
+    more) have distance 0 and are left unchanged. Angles follow the
+    modulo-2π rule and the projection is wrapped to ``[-π, π)``.
+    """
+    gap = np.zeros(6)
+    proj = np.asarray(x, float).copy()
+    for k in range(3):
+        if math.isfinite(lo[k]) and math.isfinite(hi[k]):
+            proj[k] = min(max(proj[k], lo[k]), hi[k])
+            gap[k] = abs(proj[k] - x[k])
+    for k in range(3, 6):
+        if math.isfinite(lo[k]) and math.isfinite(hi[k]):
+            gap[k], p = _angle_gap(float(x[k]), float(lo[k]), float(hi[k]))
+            proj[k] = float(wrap_angle(p))
+    return gap, proj
+
+
+def _bounded(lo: np.ndarray, hi: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)))
+
+
+def _from_domain(camera, config: EKFConfig, lo: np.ndarray, hi: np.ndarray, old: EKF | None) -> EKF:
+    """A filter at the hull centre with the covariance of the uniform law on the hull."""
+    x0 = 0.5 * (lo + hi)
+    x0[3:] = wrap_angle(x0[3:])
+    var = np.maximum((hi - lo) ** 2 / 12.0, MIN_SIGMA**2)
+    P0 = np.diag(var)
+    if old is not None:  # keep the unbounded coordinates' own belief
+        P0 = np.diag(np.where(np.isfinite(var), var, np.diag(old.P)))
+    return EKF(camera, config, x0, P0)
+
+
+class DomainConstraint:
+    """``run_ekf`` hook keeping the filter inside the guaranteed domain of each frame.
+
+    Parameters
+    ----------
+    camera : Camera
+    config : EKFConfig
+    domains : dict
+        Frame index -> hull ``(lo, hi)`` of the set estimator's ok image epoch.
+    n_sigma : float
+        A filter farther outside the hull than ``n_sigma`` of its standard
+        deviations on some coordinate is re-initialised from the domain.
+    """
+
+    def __init__(self, camera, config: EKFConfig, domains: dict, n_sigma: float = 3.0) -> None:
+        self.camera, self.config, self.domains, self.n_sigma = camera, config, domains, n_sigma
+        self.states: dict[int, EKF] = {}  # frame index -> filter after the constraint
+
+    def __call__(self, i: int, ekf: EKF | None) -> tuple[EKF | None, dict]:
+        info = {"hybrid_reinit": 0, "hybrid_projected": 0}
+        dom = self.domains.get(i)
+        if dom is not None:
+            lo, hi = dom
+            if ekf is None or not ekf.healthy:
+                if _bounded(lo, hi):
+                    ekf = _from_domain(self.camera, self.config, lo, hi, None)
+                    info["hybrid_reinit"] = 1
+            else:
+                gap, proj = outside(ekf.x, lo, hi)
+                sd = np.sqrt(np.clip(np.diag(ekf.P), 0.0, None))
+                if np.any(gap > self.n_sigma * sd):
+                    ekf = _from_domain(self.camera, self.config, lo, hi, ekf)
+                    ekf.x = np.where(np.isfinite(lo) & np.isfinite(hi), ekf.x, proj)
+                    info["hybrid_reinit"] = 1
+                elif np.any(gap > 0.0):
+                    ekf.x = proj
+                    info["hybrid_projected"] = 1
+        if ekf is not None:
+            self.states[i] = _snapshot(ekf)
+        return ekf, info
+
+
+def _snapshot(ekf: EKF) -> EKF:
+    """An independent copy of the filter's state (camera and configuration shared)."""
+    f = copy.copy(ekf)
+    f.x, f.P = ekf.x.copy(), ekf.P.copy()
+    return f
+
+
+def _propagate(ds: Dataset, ekf: EKF, t0: float, t: float) -> np.ndarray:
+    """The state of a copy of ``ekf`` (at ``t0``) predicted to ``t`` with the velocity rows."""
+    f = _snapshot(ekf)
+    for dt, u in velocity_segments(ds.velocity, t0, t):
+        f.predict(dt, u)
+    return f.x
+
+
+def run_hybrid(
+    ds: Dataset,
+    set_epochs: Sequence[Epoch],
+    config: EKFConfig | None = None,
+    n_sigma: float = 3.0,
+) -> list[Epoch]:
+    """The set estimator's epochs with the hybrid point estimate.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The flight (ground truth, if any, is never read).
+    set_epochs : sequence of Epoch
+        The set estimator's output on ``ds`` (:func:`ivpose.estimation.estimator.run_flight`).
+    config : EKFConfig, optional
+        EKF settings (default: from the dataset's bounds, as the baseline).
+    n_sigma : float
+        Re-initialisation threshold (see :class:`DomainConstraint`).
+
+    Returns
+    -------
+    list of Epoch
+        Copies of ``set_epochs`` (same domains, statuses and extension
+        columns). On ``ok`` epochs with a hull the estimate is the hybrid's,
+        in the hull; ``centre_x … centre_yaw`` hold the set estimator's own
+        estimate (when it has one); ``hybrid_projected`` (1: the filter was
+        moved into the hull) and, on image epochs, ``hybrid_reinit`` (1: it
+        was re-initialised from the domain). Where the filter has no state
+        yet the set estimator's estimate is kept.
+    """
+    cfg = EKFConfig.from_bounds(ds.bounds) if config is None else config
+    frame_index = {int(f): i for i, f in enumerate(ds.frame_ids)}
+    domains = {
+        frame_index[int(e.frame)]: (np.asarray(e.lo, float), np.asarray(e.hi, float))
+        for e in set_epochs
+        if e.kind == "image" and e.ok and e.lo is not None
+    }
+    hook = DomainConstraint(ds.camera, cfg, domains, n_sigma)
+    filt = {int(e.frame): e for e in run_ekf(ds, cfg, after_frame=hook)}
+    out: list[Epoch] = []
+    last: tuple[float, EKF] | None = None  # the latest image state before a predict epoch
+    for e in set_epochs:  # in time order (run_flight's order)
+        new = copy.copy(e)
+        new.extra = dict(e.extra)
+        if e.kind == "image":
+            i = frame_index[int(e.frame)]
+            last = (float(ds.frame_t[i]), hook.states[i]) if i in hook.states else None
+        if not (e.ok and e.lo is not None):
+            out.append(new)
+            continue
+        lo, hi = np.asarray(e.lo, float), np.asarray(e.hi, float)
+        if e.kind == "image":
+            f = filt[int(e.frame)]
+            x = None if f.estimate is None else np.asarray(f.estimate, float)
+            new.extra["hybrid_reinit"] = int(f.extra.get("hybrid_reinit", 0))
+            new.extra["hybrid_projected"] = int(f.extra.get("hybrid_projected", 0))
+        else:
+            x = None if last is None else _propagate(ds, last[1], last[0], float(e.t))
+            projected = 0
+            if x is not None:
+                gap, x = outside(x, lo, hi)
+                projected = int(np.any(gap > 0.0))
+            new.extra["hybrid_projected"] = projected
+        if e.estimate is not None:
+            new.extra.update(zip(CENTRE_COLUMNS, map(float, e.estimate), strict=True))
+        if x is not None and np.all(np.isfinite(x)):
+            new.estimate = x
+        out.append(new)
+    return out
+
+
+__all__ = ["CENTRE_COLUMNS", "DomainConstraint", "Estimate", "outside", "run_hybrid"]
