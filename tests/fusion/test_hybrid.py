@@ -55,7 +55,7 @@ def test_constraint_projects_within_n_sigma_and_reinitialises_beyond():
     ekf, cam, cfg = _filter([0.25, 1.1, 1.0, 0.0, 0.0, 3.05], sd)  # 5 cm = 0.5 σ outside in x
     hook = DomainConstraint(cam, cfg, {0: (LO, HI)})
     out, info = hook(0, ekf)
-    assert info == {"hybrid_reinit": 0, "hybrid_projected": 1}
+    assert info == {"hybrid_reinit": 0, "hybrid_projected": 1, "hybrid_suspect": 0}
     assert out.x[0] == 0.2 and np.array_equal(out.P, np.diag(np.square(sd)))
     ekf, _, _ = _filter([0.6, 1.1, 1.0, 0.0, 0.0, 3.05], sd)  # 40 cm = 4 σ outside: proven wrong
     out, info = hook(0, ekf)
@@ -65,7 +65,22 @@ def test_constraint_projects_within_n_sigma_and_reinitialises_beyond():
     # no filter yet, bounded domain: started from it; fault frame (no domain): untouched
     out, info = hook(0, None)
     assert out is not None and info["hybrid_reinit"] == 1
-    assert hook(1, None) == (None, {"hybrid_reinit": 0, "hybrid_projected": 0})
+    assert hook(1, None) == (None, {"hybrid_reinit": 0, "hybrid_projected": 0, "hybrid_suspect": 0})
+
+
+def test_constraint_leaves_the_filter_alone_after_a_gated_detection():
+    """A gated detection may be out of bound and the domain built with it: suspect for
+    ``hold`` frames, or until the set estimator restarts (a frame without a domain)."""
+    sd = [0.1, 0.1, 0.01, 0.01, 0.01, 0.05]
+    ekf, cam, cfg = _filter([0.6, 1.1, 1.0, 0.0, 0.0, 3.05], sd)
+    domains = {k: (LO, HI) for k in (0, 1, 2, 4)}
+    hook = DomainConstraint(cam, cfg, domains, hold=5)
+    out, info = hook(0, ekf, 1)  # 4 σ outside, but the EKF just rejected a detection
+    assert info["hybrid_suspect"] == 1 and info["hybrid_reinit"] == 0 and out.x[0] == 0.6
+    assert hook(1, out, 0)[1]["hybrid_suspect"] == 1  # still within hold
+    hook(3, out, 0)  # frame 3: a fault of the set estimator (no domain): restart
+    out, info = hook(4, out, 0)
+    assert info["hybrid_suspect"] == 0 and info["hybrid_reinit"] == 1
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +101,7 @@ def test_hybrid_estimate_stays_in_the_domain_and_keeps_the_domains(flight):
         if not (e.ok and e.lo is not None):
             continue
         assert np.array_equal(h.lo, e.lo) and np.array_equal(h.hi, e.hi)
-        assert contains(h.lo, h.hi, h.estimate), (h.t, h.kind)
+        assert h.extra["hybrid_suspect"] or contains(h.lo, h.hi, h.estimate), (h.t, h.kind)
         assert [h.extra[c] for c in CENTRE_COLUMNS] == pytest.approx(list(e.estimate), abs=0)
         # the levels bound the hybrid's own error wherever the domain holds the truth
         truth = ds.truth_at(h.t)
@@ -95,6 +110,7 @@ def test_hybrid_estimate_stays_in_the_domain_and_keeps_the_domains(flight):
             assert err[0] <= h.extra["hpl"] and err[2] <= h.extra["ypl"]
         n_ok += 1
     assert n_ok > 100
+    assert sum(h.extra.get("hybrid_suspect", 0) for h in hyb) < 0.5 * n_ok
     image = [h for h in hyb if h.kind == "image" and h.ok]
     assert all("hybrid_reinit" in h.extra for h in image)
 
@@ -105,3 +121,32 @@ def test_hybrid_never_reads_ground_truth(flight):
     b = run_hybrid(ds, epochs)  # the same flight with ground truth and injected faults
     for x, y in zip(a, b, strict=True):
         assert (x.estimate is None and y.estimate is None) or np.array_equal(x.estimate, y.estimate)
+
+
+def test_cli_run_estimate_option(tmp_path):
+    """--estimate hybrid (default) writes the hybrid in x..yaw and the centre in centre_*;
+    --estimate centre writes the centre; both carry protection levels; a bad value exits 2."""
+    from typer.testing import CliRunner
+
+    from ivpose.cli import app
+    from ivpose.io.dataset import write_dataset
+    from ivpose.io.results import read_results
+
+    write_dataset(simulate("paper-clean", seed=2, duration=2.0), tmp_path / "ds")
+    runner = CliRunner()
+    out = {}
+    for opt in ([], ["--estimate", "centre"]):
+        name = "hybrid" if not opt else "centre"
+        res = runner.invoke(
+            app, ["run", str(tmp_path / "ds"), "--out", str(tmp_path / name), "--quiet", *opt]
+        )
+        assert res.exit_code == 0, res.output
+        out[name] = [e for e in read_results(tmp_path / name) if e.ok]
+    for h, c in zip(out["hybrid"], out["centre"], strict=True):
+        assert [h.extra[k] for k in CENTRE_COLUMNS] == pytest.approx(list(c.estimate), rel=1e-15)
+        assert "centre_x" not in c.extra and all(k in c.extra for k in ("hpl", "vpl", "ypl"))
+        assert h.extra["hybrid_suspect"] or contains(h.lo, h.hi, h.estimate)
+    assert any(not np.allclose(h.estimate, c.estimate) for h, c in zip(*out.values(), strict=True))
+    bad = runner.invoke(app, ["run", str(tmp_path / "ds"), "--out", str(tmp_path / "x"),
+                              "--estimate", "mean"])  # fmt: skip
+    assert bad.exit_code == 2 and not (tmp_path / "x").exists()

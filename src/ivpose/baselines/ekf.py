@@ -586,7 +586,7 @@ def run_ekf(
     dataset: Dataset,
     config: EKFConfig | None = None,
     x0: np.ndarray | None = None,
-    after_frame: Callable[[int, EKF | None], tuple[EKF | None, dict]] | None = None,
+    after_frame: Callable[[int, EKF | None, int], tuple[EKF | None, dict]] | None = None,
 ) -> list[Epoch]:
     """Run the EKF over a dataset: one ``image`` epoch per frame.
 
@@ -602,8 +602,9 @@ def run_ekf(
         Default: PnP at the first frame where it succeeds. Comparisons must
         not pass ground truth here (the tests use it to check convergence).
     after_frame : callable, optional
-        ``after_frame(i, ekf) -> (ekf, extra)``, called after the updates of
-        frame ``i`` with the filter (``None`` while uninitialised). It may
+        ``after_frame(i, ekf, n_gated) -> (ekf, extra)``, called after the
+        updates of frame ``i`` with the filter (``None`` while uninitialised)
+        and the number of detections its gate rejected in that frame. It may
         change the filter's state, replace it or initialise it (a constrained
         filter: :mod:`ivpose.fusion.hybrid`); ``extra`` is added to the epoch.
 
@@ -658,7 +659,7 @@ def run_ekf(
                 ekf = None
         info: dict = {}
         if after_frame is not None:
-            ekf, info = after_frame(i, ekf)
+            ekf, info = after_frame(i, ekf, int((~accepted).sum()))
         if ekf is None:
             epochs.append(Epoch(t, frame, "image", "fault", 0, 0, extra={"reinit": reinit, **info}))
             continue

@@ -18,7 +18,16 @@ respects its bound):
   the uniform law on the hull, ``diag(width² / 12)`` (``hybrid_reinit = 1``).
 
 Coordinates the domain does not bound, and frames where the set estimator
-reports a fault, leave the filter alone. Predict epochs get the last image
+reports a fault, leave the filter alone. So do *suspect* frames: when the
+EKF's gate rejects a detection, that detection may be out of its bound, and
+the set estimator may have used it without noticing (its domain is then not
+guaranteed and can be far from the truth, until its next restart). From such
+a frame on, and for ``hold`` frames after the last rejection (default 10,
+about 1.4 s at the paper's frame rate, chosen a priori), or until the set
+estimator restarts (a fault frame), the filter is neither projected nor
+re-initialised (``hybrid_suspect = 1``); its estimate is reported as is
+and may then lie outside the hull (the protection levels still bound its
+error whenever the hull holds the truth). Predict epochs get the last image
 state propagated with the measured velocities (:meth:`EKF.predict` on a copy)
 and projected into their own hull. Ground truth is never read.
 
@@ -111,16 +120,30 @@ class DomainConstraint:
     n_sigma : float
         A filter farther outside the hull than ``n_sigma`` of its standard
         deviations on some coordinate is re-initialised from the domain.
+    hold : int
+        Frames after a gated detection during which the domain is suspect.
     """
 
-    def __init__(self, camera, config: EKFConfig, domains: dict, n_sigma: float = 3.0) -> None:
+    def __init__(
+        self, camera, config: EKFConfig, domains: dict, n_sigma: float = 3.0, hold: int = 10
+    ) -> None:
         self.camera, self.config, self.domains, self.n_sigma = camera, config, domains, n_sigma
+        self.hold = hold
+        self.suspect_until = -1  # last frame index of the current suspicion
         self.states: dict[int, EKF] = {}  # frame index -> filter after the constraint
+        self.suspect: set[int] = set()  # frame indices left unconstrained
 
-    def __call__(self, i: int, ekf: EKF | None) -> tuple[EKF | None, dict]:
-        info = {"hybrid_reinit": 0, "hybrid_projected": 0}
+    def __call__(self, i: int, ekf: EKF | None, n_gated: int = 0) -> tuple[EKF | None, dict]:
+        info = {"hybrid_reinit": 0, "hybrid_projected": 0, "hybrid_suspect": 0}
         dom = self.domains.get(i)
-        if dom is not None:
+        if dom is None:  # a fault: the set estimator restarts from its prior
+            self.suspect_until = -1
+        elif n_gated > 0:
+            self.suspect_until = i + self.hold
+        if dom is not None and i <= self.suspect_until:
+            info["hybrid_suspect"] = 1
+            self.suspect.add(i)
+        elif dom is not None:
             lo, hi = dom
             if ekf is None or not ekf.healthy:
                 if _bounded(lo, hi):
@@ -182,9 +205,11 @@ def run_hybrid(
         columns). On ``ok`` epochs with a hull the estimate is the hybrid's,
         in the hull; ``centre_x … centre_yaw`` hold the set estimator's own
         estimate (when it has one); ``hybrid_projected`` (1: the filter was
-        moved into the hull) and, on image epochs, ``hybrid_reinit`` (1: it
-        was re-initialised from the domain). Where the filter has no state
-        yet the set estimator's estimate is kept.
+        moved into the hull), ``hybrid_suspect`` (1: left unconstrained,
+        see :class:`DomainConstraint`; the estimate may lie outside the hull)
+        and, on image epochs, ``hybrid_reinit`` (1: it was re-initialised
+        from the domain). Where the filter has no state yet the set
+        estimator's estimate is kept.
     """
     cfg = EKFConfig.from_bounds(ds.bounds) if config is None else config
     frame_index = {int(f): i for i, f in enumerate(ds.frame_ids)}
@@ -197,12 +222,14 @@ def run_hybrid(
     filt = {int(e.frame): e for e in run_ekf(ds, cfg, after_frame=hook)}
     out: list[Epoch] = []
     last: tuple[float, EKF] | None = None  # the latest image state before a predict epoch
+    suspect = False
     for e in set_epochs:  # in time order (run_flight's order)
         new = copy.copy(e)
         new.extra = dict(e.extra)
         if e.kind == "image":
             i = frame_index[int(e.frame)]
             last = (float(ds.frame_t[i]), hook.states[i]) if i in hook.states else None
+            suspect = i in hook.suspect
         if not (e.ok and e.lo is not None):
             out.append(new)
             continue
@@ -212,13 +239,15 @@ def run_hybrid(
             x = None if f.estimate is None else np.asarray(f.estimate, float)
             new.extra["hybrid_reinit"] = int(f.extra.get("hybrid_reinit", 0))
             new.extra["hybrid_projected"] = int(f.extra.get("hybrid_projected", 0))
+            new.extra["hybrid_suspect"] = int(f.extra.get("hybrid_suspect", 0))
         else:
             x = None if last is None else _propagate(ds, last[1], last[0], float(e.t))
             projected = 0
-            if x is not None:
+            if x is not None and not suspect:
                 gap, x = outside(x, lo, hi)
                 projected = int(np.any(gap > 0.0))
             new.extra["hybrid_projected"] = projected
+            new.extra["hybrid_suspect"] = int(suspect)
         if e.estimate is not None:
             new.extra.update(zip(CENTRE_COLUMNS, map(float, e.estimate), strict=True))
         if x is not None and np.all(np.isfinite(x)):
