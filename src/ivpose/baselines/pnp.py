@@ -236,8 +236,7 @@ def frame_points(dataset: Dataset, i: int) -> tuple[np.ndarray, np.ndarray, np.n
     """Landmark ids ``(k,)``, world positions ``(k, 3)`` and pixels ``(k, 2)`` of frame ``i``."""
     ids, uv = dataset.detections[i]
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
-    index = {int(lid): k for k, lid in enumerate(dataset.landmark_ids)}
-    pts = dataset.landmarks[[index[int(lid)] for lid in ids]].reshape(-1, 3)
+    pts = dataset.landmark_map.positions(ids)
     return ids, pts, np.asarray(uv, float).reshape(-1, 2)
 
 

@@ -58,7 +58,7 @@ from ivpose.estimation.relaxed import (
     solve_robust_data,
 )
 from ivpose.estimation.sensors import SensorRows
-from ivpose.model.angles import TWO_PI, intersect_boxes, recentre_box
+from ivpose.model.angles import intersect_boxes, recentre_box, wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.epoch import Epoch, EpochKind, EpochStatus
@@ -165,7 +165,7 @@ def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         return None
     est = 0.5 * (lo + hi)
-    est[3:] = (est[3:] + math.pi) % TWO_PI - math.pi
+    est[3:] = wrap_angle(est[3:])
     return est
 
 

@@ -333,13 +333,12 @@ def tracking_errors(ds: Dataset) -> dict[str, np.ndarray]:
     dict
         ``t`` (n,), ``landmark_id`` (n,), ``du``, ``dv`` (n,) in pixels.
     """
-    index = {int(lid): k for k, lid in enumerate(ds.landmark_ids)}
     ts, lids, errs = [], [], []
     for i, (ids, uv) in enumerate(ds.detections):
         truth = ds.truth_at(float(ds.frame_t[i]))
         if truth is None or len(ids) == 0:
             continue
-        pts = ds.landmarks[[index[int(k)] for k in ids]]
+        pts = ds.landmark_map.positions(ids)
         errs.append(np.asarray(uv, float) - ds.camera.project(truth, pts))
         ts.append(np.full(len(ids), float(ds.frame_t[i])))
         lids.append(np.asarray(ids, np.int64))

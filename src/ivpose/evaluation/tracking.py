@@ -34,7 +34,6 @@ def detection_errors(ds: Dataset) -> dict[str, np.ndarray] | None:
     if ds.groundtruth is None:
         return None
     lm = true_landmarks(ds)
-    index = {int(k): j for j, k in enumerate(ds.landmark_ids)}
     out: dict[str, list] = {k: [] for k in ("t", "frame", "landmark_id", "du", "dv", "wrong")}
     for i, (ids, uv) in enumerate(ds.detections):
         if len(ids) == 0:
@@ -44,7 +43,7 @@ def detection_errors(ds: Dataset) -> dict[str, np.ndarray] | None:
             continue
         proj = ds.camera.project(pose, lm)
         for lid, p in zip(ids.tolist(), uv, strict=True):
-            j = index[int(lid)]
+            j = int(ds.landmark_map.index([lid])[0])
             d = np.linalg.norm(proj - p, axis=1)
             d[~np.isfinite(d)] = np.inf
             out["t"].append(float(ds.frame_t[i]))
