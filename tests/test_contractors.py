@@ -10,6 +10,8 @@ Any box containing it must still contain it after contraction.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
+from types import SimpleNamespace
 
 import numpy as np
 from hypothesis import given, settings
@@ -24,11 +26,13 @@ from ivpose.contractors import (
     CtcIntersection,
     FrameData,
     bearing_detection,
+    fold_radius,
     hc4_detection,
     monotone_radius,
     new_scratch,
     undistort_pixel_box,
 )
+from ivpose.solver import solve_frame
 
 SETTINGS = settings(max_examples=100, deadline=None, derandomize=True, database=None)
 
@@ -383,9 +387,140 @@ def test_undistorted_camera_box_is_affine() -> None:
 
 def test_monotone_radius() -> None:
     assert monotone_radius(np.zeros(5)) == 3.0
-    # 1 + 3 k1 r^2 = 0 at r = 1 for k1 = -1/3 (radial r (1 - r^2/3) folds at r = 1)
-    r = monotone_radius(np.array([-1.0 / 3.0, 0.0, 0.0, 0.0, 0.0]))
-    assert 0.99 < r <= 1.0
+    assert fold_radius(np.zeros(5)) == (3.0, 3.0)
+    # 1 + 3 k1 r^2 = 0 at r^2 = 1 / (3 |k1|) (radial r (1 + k1 r^2) folds there)
+    k1 = -1.0 / 3.0
+    r_lo, r_hi = fold_radius(np.array([k1, 0.0, 0.0, 0.0, 0.0]))
+    s_fold = 1 / (3 * -Fraction(k1))
+    assert Fraction(r_lo) ** 2 <= s_fold <= Fraction(r_hi) ** 2
+    assert r_hi - r_lo < 1e-15
+    assert monotone_radius(np.array([k1, 0.0, 0.0, 0.0, 0.0])) == r_hi
+
+
+def _radial_derivative(dist, s: Fraction) -> Fraction:
+    """``1 + 3 k1 s + 5 k2 s² + 7 k3 s³`` (``s = r²``), exact for the float coefficients."""
+    k1, k2, k3 = (Fraction(float(dist[i])) for i in (0, 1, 4))
+    return 1 + 3 * k1 * s + 5 * k2 * s**2 + 7 * k3 * s**3
+
+
+def test_fold_radius_brackets_the_fold_of_every_lens() -> None:
+    """``g > 0`` up to ``r_lo`` and ``g(r_hi) <= 0`` (exactly), a few ulps apart."""
+    lenses = [
+        [-0.2, 0.0, 0.0, 0.0, 0.0],
+        [-0.015, 0.074, 0.0, 0.0, -0.0095],  # FOLDING_LENS: folds through k3 < 0
+        [0.1, -0.05, 1e-3, -1e-3, 0.001],
+        [-0.41, 0.12, 0.0, 0.0, -0.03],
+    ]
+    for dist in lenses:
+        r_lo, r_hi = fold_radius(np.array(dist))
+        assert 0.0 < r_hi - r_lo < 1e-14, dist
+        s_lo = Fraction(r_lo) ** 2
+        assert all(_radial_derivative(dist, s_lo * i / 2000) > 0 for i in range(2001)), dist
+        assert _radial_derivative(dist, Fraction(r_hi) ** 2) <= 0, dist
+    # no fold below the cap: the whole r_cap disk
+    assert fold_radius(np.array([-0.3, 0.1, 1e-3, 1e-3, 0.0])) == (3.0, 3.0)
+
+
+def test_landmark_between_grid_radius_and_fold_is_kept() -> None:
+    """Regression: the domain radius was the grid point before the fold, up to 1e-4 short.
+
+    With ``k1 = -0.2`` the radial map folds at ``r = 1/sqrt(0.6) = 1.2909944...``;
+    the grid gave 1.2909. A point at ``r = 1.29095`` (inside the monotone domain)
+    must be in the undistortion enclosure of its own pixel box.
+    """
+    k1 = -0.2
+    cam = Camera(1280, 480, 500.0, 500.0, 639.5, 239.5, [k1, 0.0, 0.0, 0.0, 0.0])
+    a0 = 1.29095
+    assert Fraction(a0) ** 2 < 1 / (-3 * Fraction(k1))  # before the fold
+    ad = Fraction(a0) * (1 + Fraction(k1) * Fraction(a0) ** 2)  # exact distorted coordinate
+    u = float(Fraction(cam.fx) * ad + Fraction(cam.cx))  # within 1e-13 px of the exact pixel
+    enc = undistort_pixel_box(cam, np.array([[u, cam.cy]]), 0.5)[0]
+    assert enc[0] <= a0 <= enc[1]
+    assert enc[2] <= 0.0 <= enc[3]
+
+
+def test_undistortion_contains_the_exact_preimage_of_decimal_pixels() -> None:
+    """Distorted lens, intrinsics and pixels written as decimals: exact preimages are kept.
+
+    Points ``(a, b)`` are chosen, their exact pixels computed in rational arithmetic
+    with the decimal coefficients and intrinsics, and the detections written as the
+    decimal of a pixel-box corner: the point lies on the border of its box.
+    """
+    dec = {"fx": "512.3", "fy": "511.9", "cx": "320.7", "cy": "241.1"}
+    kd = ["-0.273", "0.0917", "0.0013", "-0.0007", "-0.0121"]
+    cam = Camera(
+        640, 480, *(float(dec[k]) for k in ("fx", "fy", "cx", "cy")), [float(k) for k in kd]
+    )
+    K = [Fraction(k) for k in kd]
+    fx, fy, cx, cy = (Fraction(dec[k]) for k in ("fx", "fy", "cx", "cy"))
+    p = Fraction("0.3")
+    rng = np.random.default_rng(3)
+    for a, b in rng.uniform(-0.55, 0.55, (12, 2)):
+        A, B = Fraction(a), Fraction(b)
+        r2 = A * A + B * B
+        rad = 1 + K[0] * r2 + K[1] * r2**2 + K[4] * r2**3
+        ad = A * rad + 2 * K[2] * A * B + K[3] * (r2 + 2 * A * A)
+        bd = B * rad + K[2] * (r2 + 2 * B * B) + 2 * K[3] * A * B
+        # the detection's decimal puts the exact pixel at a corner of its box
+        su, sv = rng.choice([-1, 1], 2)
+        u_dec, v_dec = fx * ad + cx + su * p, fy * bd + cy + sv * p
+        uv = np.array([[float(u_dec), float(v_dec)]])
+        enc = undistort_pixel_box(cam, uv, float(p))[0]
+        assert Fraction(enc[0]) <= A <= Fraction(enc[1]) and Fraction(enc[2]) <= B <= Fraction(
+            enc[3]
+        )
+
+
+def _inverse(R: list[list[Fraction]]) -> list[list[Fraction]]:
+    """Exact inverse of a 3x3 rational matrix (adjugate over determinant)."""
+    c = [[R[(j + 1) % 3][(i + 1) % 3] * R[(j + 2) % 3][(i + 2) % 3]
+          - R[(j + 1) % 3][(i + 2) % 3] * R[(j + 2) % 3][(i + 1) % 3] for j in range(3)]
+         for i in range(3)]  # fmt: skip
+    det = sum(R[0][k] * c[k][0] for k in range(3))
+    return [[c[i][j] / det for j in range(3)] for i in range(3)]
+
+
+def test_rotation_not_quite_orthonormal_keeps_the_truth() -> None:
+    """Regression: ``R_rc`` 1e-10 off orthonormal is accepted, but its transpose was its inverse.
+
+    Projections are made with the exact given matrix (``p_c = R_rc^-1 (p_r - t_rc)``
+    in rational arithmetic) and each detection is put at the edge of its pixel box,
+    on the side away from the projection through ``R_rc^T``: the true pose must
+    survive the frame contractor and the solver.
+    """
+    rng = np.random.default_rng(5)
+    R0 = Rotation.from_euler("ZYX", [0.2, -0.1, 0.05]).as_matrix() @ R_FORWARD
+    R = R0 + 1e-10 * rng.standard_normal((3, 3))
+    t_rc = np.array([0.1, 0.02, -0.05])
+    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, R_rc=R, t_rc=t_rc)
+    truth = np.array([0.2, -0.1, 1.0, 0.0, 0.0, 0.0])  # level: R_wr = I exactly
+    lm = np.array([[5.0, 0.7, 1.3], [4.0, -1.1, 0.4], [6.0, 0.2, 2.1], [3.5, 0.9, 0.8],
+                   [7.0, -2.0, 1.7], [4.5, 1.8, 0.2]])  # fmt: skip
+    Rf = [[Fraction(x) for x in row] for row in R.tolist()]
+    Ri = _inverse(Rf)
+    p = 0.5
+    uv = np.empty((len(lm), 2))
+    for n, pw in enumerate(lm):
+        h = [Fraction(pw[i]) - Fraction(truth[i]) - Fraction(t_rc[i]) for i in range(3)]
+        pc = [sum(Ri[i][j] * h[j] for j in range(3)) for i in range(3)]
+        pc_t = [sum(Rf[j][i] * h[j] for j in range(3)) for i in range(3)]  # R^T h
+        for c, (f, cc) in enumerate(((cam.fx, cam.cx), (cam.fy, cam.cy))):
+            true_px = Fraction(f) * pc[c] / pc[2] + Fraction(cc)
+            old_px = Fraction(f) * pc_t[c] / pc_t[2] + Fraction(cc)
+            assert abs(old_px - true_px) > 1e-9  # the two models differ visibly
+            edge = float(true_px - p) if old_px > true_px else float(true_px + p)
+            if old_px > true_px and Fraction(edge) + p < true_px:
+                edge = np.nextafter(edge, np.inf)
+            if old_px < true_px and Fraction(edge) - p > true_px:
+                edge = np.nextafter(edge, -np.inf)
+            uv[n, c] = edge
+            assert abs(Fraction(edge) - true_px) <= p  # the detection respects its bound
+    data = FrameData.build(cam, lm, uv, p, 0.0)
+    lo, hi = truth[None].copy(), truth[None].copy()
+    assert CtcFrame(data)(lo, hi)[0]
+    prior_lo, prior_hi = truth - 1e-9, truth + 1e-9
+    sp = solve_frame(cam, lm, uv, prior_lo, prior_hi, SimpleNamespace(pixel=p, landmark=0.0))
+    assert sp.contains(truth)
 
 
 FOLDING_LENS = Camera(640, 480, 500.0, 500.0, 319.5, 239.5, [-0.015, 0.074, 0.0, 0.0, -0.0095])

@@ -34,7 +34,8 @@ def test_foreign_rounding_context_restores_mode():
     assert rounding_mode() == FE_TONEAREST
 
 
-def test_solver_entry_point_resets_mode():
+def test_solver_entry_point_restores_caller_mode():
+    """The solver runs in round-to-nearest and hands the caller's (codac's) mode back."""
     from types import SimpleNamespace
 
     from ivpose.camera import Camera
@@ -46,6 +47,9 @@ def test_solver_entry_point_resets_mode():
     uv = cam.project(truth, pts)
     lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
     _libm.fesetround(FE_UPWARD_X86)
-    paving = solve_frame(cam, pts, uv, lo, hi, SimpleNamespace(pixel=4.5, landmark=0.001))
-    assert rounding_mode() == FE_TONEAREST
+    try:
+        paving = solve_frame(cam, pts, uv, lo, hi, SimpleNamespace(pixel=4.5, landmark=0.001))
+        assert rounding_mode() == FE_UPWARD_X86
+    finally:
+        ensure_round_to_nearest()
     assert paving.contains(truth)

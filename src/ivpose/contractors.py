@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 from numba import njit
@@ -57,7 +58,19 @@ from .interval.core import (
     sqr,
     sub,
 )
-from .interval.rounding import add_down, add_up, div_down, div_up, sub_down, sub_up
+from .interval.fpu import round_to_nearest
+from .interval.rounding import (
+    add_down,
+    add_up,
+    decimal_box,
+    decimal_boxes,
+    decimal_down,
+    decimal_up,
+    div_up,
+    mul_up,
+    sqrt_up,
+    sub_down,
+)
 
 INF = math.inf
 X, Y, Z, ROLL, PITCH, YAW = range(6)
@@ -69,23 +82,124 @@ POSE_DIM = 6
 # ---------------------------------------------------------------------------
 
 
+def _first_nonpositive(
+    c: tuple[Fraction, ...], s_cap: Fraction
+) -> tuple[Fraction, Fraction | None]:
+    """Bracket of the first ``s`` in ``[0, s_cap]`` where ``P(s) = sum c_i s^i <= 0``.
+
+    ``P(0) > 0``. Exact rational branch and bound from left to right: over
+    ``[a, b]`` (``a >= 0``) ``P`` lies in ``[P+(a) - P-(b), P+(b) - P-(a)]``,
+    with ``P+`` and ``P-`` the polynomials of the positive and negative
+    coefficients (both increasing on ``s >= 0``). Returns ``(s_lo, s_hi)``:
+    ``P > 0`` on ``[0, s_lo)`` is proved, and ``P(s_hi) <= 0`` (exact
+    evaluation), or ``s_hi = None`` when no such point was found (then
+    ``s_lo = s_cap`` if ``P > 0`` was proved on the whole range; a root
+    where ``P`` only touches 0 is never proved either way and stops
+    ``s_lo`` there).
+    """
+
+    def ev(coef: tuple[Fraction, ...], s: Fraction) -> Fraction:
+        acc = Fraction(0)
+        for ci in reversed(coef):
+            acc = acc * s + ci
+        return acc
+
+    pos = tuple(max(ci, Fraction(0)) for ci in c)
+    neg = tuple(max(-ci, Fraction(0)) for ci in c)
+    tol = s_cap / 2**62
+    s_lo = Fraction(0)
+    frozen = False
+    stack = [(Fraction(0), s_cap)]
+    while stack:
+        a, b = stack.pop()
+        if ev(c, a) <= 0:
+            return s_lo, a
+        if ev(pos, a) - ev(neg, b) > 0:
+            if not frozen:
+                s_lo = b
+            continue
+        if b - a <= tol:
+            frozen = True  # undecided: P may vanish in [a, b]
+            if ev(c, b) <= 0:
+                return s_lo, b
+            continue
+        m = (a + b) / 2
+        stack.append((m, b))
+        stack.append((a, m))
+    return s_lo, None
+
+
+def _sqrt_bound(s: Fraction, up: bool) -> float:
+    """The double just below (``up=False``) or above ``sqrt(s)`` for a rational ``s >= 0``."""
+    r = math.sqrt(float(s))
+    while Fraction(r) ** 2 > s:
+        r = math.nextafter(r, -math.inf)
+    while Fraction(math.nextafter(r, math.inf)) ** 2 <= s:
+        r = math.nextafter(r, math.inf)
+    if up and Fraction(r) ** 2 < s:
+        r = math.nextafter(r, math.inf)
+    return r
+
+
+def _float_up(x: Fraction) -> float:
+    """The smallest double >= ``x``."""
+    f = float(x)
+    return math.nextafter(f, math.inf) if Fraction(f) < x else f
+
+
+def _coefficient_range(k: float) -> tuple[Fraction, Fraction]:
+    """Exact bounds of the decimals that read as the coefficient ``k``.
+
+    A coefficient that reads as 0 is taken as exactly 0 (the decimal is 0,
+    or below 2.5e-324 in magnitude, meaningless in a lens model), so that a
+    lens without distortion keeps the affine pinhole model.
+    """
+    if k == 0.0:
+        return Fraction(0), Fraction(0)
+    return Fraction(float(decimal_down(k))), Fraction(float(decimal_up(k)))
+
+
+@round_to_nearest
+def fold_radius(distortion: np.ndarray, r_cap: float = 3.0) -> tuple[float, float]:
+    """Rigorous bounds ``(r_lo, r_hi)`` of the radius where radial distortion folds.
+
+    The radial map ``r (1 + k1 r² + k2 r⁴ + k3 r⁶)`` increases while its
+    derivative ``g(r) = 1 + 3 k1 r² + 5 k2 r⁴ + 7 k3 r⁶`` is positive; the
+    fold ``r_f`` is the first ``r > 0`` where ``g(r) <= 0``, capped at
+    ``r_cap``. The tangential terms do not enter this definition (as in
+    OpenCV's undistortion). ``g`` is a cubic in ``s = r²`` whose coefficients
+    ``3 k1, 5 k2, 7 k3`` multiply non-negative powers, so over every
+    coefficient vector of decimals that read as ``distortion`` it lies
+    between the cubic of the lowest and that of the highest coefficients:
+    ``r_lo`` is proved below the fold of the lowest cubic (``g > 0`` on
+    ``[0, r_lo]`` for every such lens), ``r_hi`` at or above the fold of the
+    highest (``g(r_hi) <= 0`` for every such lens, or ``r_hi = r_cap``). The
+    bracket is a few ulps wide except where ``g`` only touches zero.
+    """
+    k1, k2, _, _, k3 = (float(k) for k in np.asarray(distortion, float).reshape(5))
+    ranges = [_coefficient_range(k) for k in (k1, k2, k3)]
+    s_cap = Fraction(r_cap) ** 2
+    low = (Fraction(1), 3 * ranges[0][0], 5 * ranges[1][0], 7 * ranges[2][0])
+    high = (Fraction(1), 3 * ranges[0][1], 5 * ranges[1][1], 7 * ranges[2][1])
+    s_lo, _ = _first_nonpositive(low, s_cap)
+    _, s_hi = _first_nonpositive(high, s_cap)
+    r_lo = min(_sqrt_bound(s_lo, up=False), r_cap)
+    r_hi = r_cap if s_hi is None else min(_sqrt_bound(s_hi, up=True), r_cap)
+    return r_lo, r_hi
+
+
 def monotone_radius(distortion: np.ndarray, r_cap: float = 3.0) -> float:
-    """Radius up to which radial distortion ``r (1 + k1 r² + k2 r⁴ + k3 r⁶)`` increases.
+    """Radius ``r_max`` of the undistortion domain: the upper bound of :func:`fold_radius`.
 
     The undistortion enclosure is computed over the disk ``a² + b² <= r_max²``: points
     farther from the optical axis (``r_cap = 3`` is 71.6° off-axis) or past
     the fold of the distortion polynomial are outside the model's domain of
     validity and are assumed not to be detected (OpenCV makes the same
-    assumption when it undistorts).
+    assumption when it undistorts). The upper bound is the sound side: the
+    disk holds every point of the monotone domain (a larger disk only adds
+    preimages), a few ulps past the fold at most.
     """
-    k1, k2, _, _, k3 = np.asarray(distortion, float)
-    r = np.linspace(0.0, r_cap, 30001)
-    r2 = r * r
-    deriv = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2**2 + 7.0 * k3 * r2**3
-    bad = np.nonzero(deriv <= 0.0)[0]
-    if bad.size == 0:
-        return r_cap
-    return float(r[max(bad[0] - 1, 1)])
+    return fold_radius(distortion, r_cap)[1]
 
 
 @njit(cache=True, error_model="numpy")
@@ -234,6 +348,7 @@ def _undistort_box(adl, adh, bdl, bdh, dist, r_max, tol, max_cells):
     return hl
 
 
+@round_to_nearest
 def undistort_pixel_box(
     camera: Camera, uv: np.ndarray, pixel_bound: float, tol: float = 1e-9
 ) -> np.ndarray:
@@ -245,32 +360,127 @@ def undistort_pixel_box(
     this is the affine map of the pixel box (outward rounded); with
     distortion, a 2-D interval paving of the inverse image (sound; never
     ``cv2.undistortPoints``, whose iteration carries no guarantee).
+
+    Every number is taken as the decimal it was read from, known only to
+    within its neighbouring doubles (:func:`~ivpose.interval.rounding.decimal_box`):
+    the pixel box is ``decimal_box(u, pixel_bound)``, the intrinsics are
+    intervals, and the distorted box is widened by the largest effect of the
+    coefficients' reading error over the domain (:func:`camera_model_errors`).
     """
     uv = np.atleast_2d(np.asarray(uv, float)).reshape(-1, 2)
-    out = _normalized_pixel_boxes(uv, pixel_bound, camera.cx, camera.cy, camera.fx, camera.fy)
+    model = camera_model_errors(camera)
+    widen = model.distortion if camera.has_distortion else 0.0
+    out = _normalized_pixel_boxes(uv, pixel_bound, model.intr_lo, model.intr_hi, widen)
     if camera.has_distortion:
-        r_max = _monotone_radius_cached(tuple(camera.distortion))
         for i in range(out.shape[0]):
-            out[i] = _undistort_box(*out[i], camera.distortion, r_max, tol, 20000)
+            out[i] = _undistort_box(*out[i], camera.distortion, model.r_max, tol, 20000)
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def _normalized_pixel_boxes(uv, p, cx, cy, fx, fy):
-    """Outward-rounded ``((u ± p) - cx) / fx`` and ``((v ± p) - cy) / fy`` per row."""
+def _normalized_pixel_boxes(uv, p, intr_lo, intr_hi, widen):
+    """``(decimal_box(u, p) - [cx]) / [fx]`` (and v), outward rounded, widened by ``widen``.
+
+    ``intr_lo, intr_hi``: intervals of ``fx, fy, cx, cy``.
+    """
     out = np.empty((uv.shape[0], 4))
     for i in range(uv.shape[0]):
-        u, v = uv[i, 0], uv[i, 1]
-        out[i, 0] = div_down(sub_down(sub_down(u, p), cx), fx)
-        out[i, 1] = div_up(sub_up(add_up(u, p), cx), fx)
-        out[i, 2] = div_down(sub_down(sub_down(v, p), cy), fy)
-        out[i, 3] = div_up(sub_up(add_up(v, p), cy), fy)
+        for c in range(2):
+            pl, ph = decimal_box(uv[i, c], p)
+            nl, nh = sub(pl, ph, intr_lo[2 + c], intr_hi[2 + c])
+            nl, nh = div(nl, nh, intr_lo[c], intr_hi[c])
+            out[i, 2 * c] = sub_down(nl, widen)
+            out[i, 2 * c + 1] = add_up(nh, widen)
     return out
 
 
+@dataclass(frozen=True)
+class CameraModelErrors:
+    """Bounds of what the reading errors of the camera's decimals do to the boxes.
+
+    See :func:`camera_model_errors`; the arrays are read-only.
+    """
+
+    intr_lo: np.ndarray  # fx, fy, cx, cy: lower bounds of the decimals
+    intr_hi: np.ndarray
+    r_max: float  # radius of the undistortion domain (monotone_radius)
+    distortion: float  # widening of the distorted normalized box
+    rotation: float  # upper bound of ||R^T R_dec - I||_2
+    translation: float  # upper bound of ||t_rc,dec - t_rc||_2
+    R_lo: np.ndarray  # (3, 3) bounds of the decimals of R_rc
+    R_hi: np.ndarray
+
+
+def camera_model_errors(camera: Camera) -> CameraModelErrors:
+    """Bounds of the camera model's reading errors (cached per camera)."""
+    return _camera_model_errors_cached(
+        tuple(float(x) for x in (camera.fx, camera.fy, camera.cx, camera.cy)),
+        tuple(camera.distortion.tolist()),
+        tuple(camera.R_rc.ravel().tolist()),
+        tuple(camera.t_rc.tolist()),
+    )
+
+
+def _gap(x: float) -> Fraction:
+    """Distance from ``x`` to its farther neighbouring double (bounds a decimal's reading error)."""
+    f = Fraction(x)
+    return max(Fraction(float(decimal_up(x))) - f, f - Fraction(float(decimal_down(x))))
+
+
 @functools.lru_cache(maxsize=64)
-def _monotone_radius_cached(distortion: tuple) -> float:
-    return monotone_radius(np.array(distortion))
+@round_to_nearest
+def _camera_model_errors_cached(
+    intr: tuple[float, ...],
+    dist: tuple[float, ...],
+    rot: tuple[float, ...],
+    trans: tuple[float, ...],
+) -> CameraModelErrors:
+    """Exact (rational) bounds of the camera's reading errors, rounded outward once.
+
+    * Distortion: a point of the domain (``r <= r_max``) moves, when the
+      coefficients change by at most their gaps ``g``, by at most
+      ``g_k1 r³ + g_k2 r⁵ + g_k3 r⁷ + 3 (g_p1 + g_p2) r²`` in each distorted
+      normalized coordinate (the partial derivatives ``a r²``, ``a r⁴``,
+      ``a r⁶``, ``2ab``, ``r² + 2a²`` and those of ``b``, bounded on the
+      disk); zero coefficients are exact (:func:`_coefficient_range`).
+    * Rotation: the contractor uses ``M = R^T`` for ``R_dec^{-1}``, where
+      ``R_dec`` is any matrix of decimals that read as ``R`` (orthonormal or
+      not). ``M h = (R^T R_dec) p_c`` for the true camera-frame point
+      ``p_c``; ``|(R^T R_dec - I)_ij| <= |(R^T R - I)_ij| + sum_k |R_ki| g_kj``
+      and the Frobenius norm of these bounds bounds the spectral norm.
+    * Translation: an error ``e`` of ``t_rc`` is the same as moving the
+      landmark by ``R_wr e`` (``||R_wr e|| = ||e||``), so the landmark boxes
+      are widened by ``||g_t||_2``.
+    """
+    intr_lo = np.array([decimal_down(x) for x in intr])
+    intr_hi = np.array([decimal_up(x) for x in intr])
+    r_max = monotone_radius(np.array(dist))
+    r = Fraction(r_max)
+    g = [_gap(k) if k != 0.0 else Fraction(0) for k in dist]
+    dist_err = g[0] * r**3 + g[1] * r**5 + g[4] * r**7 + 3 * (g[2] + g[3]) * r**2
+    R = [[Fraction(rot[3 * i + j]) for j in range(3)] for i in range(3)]
+    G = [[_gap(rot[3 * i + j]) for j in range(3)] for i in range(3)]
+    rot_sq = Fraction(0)
+    for i in range(3):
+        for j in range(3):
+            rtr = sum(R[k][i] * R[k][j] for k in range(3)) - (1 if i == j else 0)
+            b = abs(rtr) + sum(abs(R[k][i]) * G[k][j] for k in range(3))
+            rot_sq += b * b
+    trans_sq = sum(_gap(t) ** 2 for t in trans)
+    R_lo = np.array([decimal_down(x) for x in rot]).reshape(3, 3)
+    R_hi = np.array([decimal_up(x) for x in rot]).reshape(3, 3)
+    for arr in (intr_lo, intr_hi, R_lo, R_hi):
+        arr.flags.writeable = False
+    return CameraModelErrors(
+        intr_lo,
+        intr_hi,
+        r_max,
+        _float_up(dist_err),
+        _sqrt_bound(rot_sq, up=True),
+        _sqrt_bound(trans_sq, up=True),
+        R_lo,
+        R_hi,
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -746,16 +956,86 @@ class CtcBox(Contractor):
 
 
 @njit(cache=True, error_model="numpy")
-def _rays(R_rc, AB):
-    """Interval rays ``R_rc (a, b, 1)`` (k, 3, 2) in the robot frame."""
+def _rays(R_lo, R_hi, AB):
+    """Interval rays ``[R_rc] (a, b, 1)`` (k, 3, 2) in the robot frame.
+
+    ``[R_lo, R_hi]``: the entries of ``R_rc`` as intervals (the decimals they
+    were read from); the ray of ``p_r - t_rc = R_rc p_c`` needs ``R_rc`` itself,
+    not its inverse.
+    """
     k = AB.shape[0]
     out = np.empty((k, 3, 2))
     for d in range(k):
         for i in range(3):
-            tmpl, tmph = scale(R_rc[i, 0], AB[d, 0], AB[d, 1])
-            tmp2l, tmp2h = scale(R_rc[i, 1], AB[d, 2], AB[d, 3])
+            tmpl, tmph = mul(R_lo[i, 0], R_hi[i, 0], AB[d, 0], AB[d, 1])
+            tmp2l, tmp2h = mul(R_lo[i, 1], R_hi[i, 1], AB[d, 2], AB[d, 3])
             tl, th = add(tmpl, tmph, tmp2l, tmp2h)
-            out[d, i, 0], out[d, i, 1] = add(tl, th, R_rc[i, 2], R_rc[i, 2])
+            out[d, i, 0], out[d, i, 1] = add(tl, th, R_lo[i, 2], R_hi[i, 2])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_margins(al, ah, bl, bh, delta):
+    """Margins ``(wa, wb)`` on normalized coordinates for a perturbed camera-frame point.
+
+    If ``q = (I + E) p`` with ``||E||_2 <= delta``, ``p = Z (a, b, 1)``,
+    ``Z > 0`` and ``(a, b)`` in ``[al, ah] × [bl, bh]``: ``q = Z ((a, b, 1)
+    + w)`` with ``|w_i| <= eta = delta sqrt(1 + a² + b²)``, so ``q`` has a
+    positive depth and normalized coordinates within ``wa = eta (1 + |a|) /
+    (1 - eta)`` of ``a`` (``wb`` likewise). ``inf`` when ``eta >= 1``.
+    """
+    am = max(abs(al), abs(ah))
+    bm = max(abs(bl), abs(bh))
+    s = sqrt_up(add_up(add_up(1.0, mul_up(am, am)), mul_up(bm, bm)))
+    eta = mul_up(delta, s)
+    den = sub_down(1.0, eta)
+    if not den > 0.0:
+        return INF, INF
+    return div_up(mul_up(eta, add_up(1.0, am)), den), div_up(mul_up(eta, add_up(1.0, bm)), den)
+
+
+@njit(cache=True, error_model="numpy")
+def _rotation_widened(AB, delta):
+    """The enclosures ``AB`` (k, 4) widened for the contractor's ``M = R_rc^T``.
+
+    ``M h = (R_rc^T R_dec) p_c`` for the true camera-frame point ``p_c``, and
+    ``||R_rc^T R_dec - I||_2 <= delta`` (:func:`camera_model_errors`): the
+    normalized coordinates of ``M h`` are within :func:`rotation_margins`
+    of those of ``p_c``. Empty enclosures stay empty.
+    """
+    out = AB.copy()
+    for d in range(AB.shape[0]):
+        if AB[d, 0] > AB[d, 1] or AB[d, 2] > AB[d, 3]:
+            continue
+        wa, wb = rotation_margins(AB[d, 0], AB[d, 1], AB[d, 2], AB[d, 3], delta)
+        out[d, 0], out[d, 1] = sub_down(AB[d, 0], wa), add_up(AB[d, 1], wa)
+        out[d, 2], out[d, 3] = sub_down(AB[d, 2], wb), add_up(AB[d, 3], wb)
+    return out
+
+
+@round_to_nearest
+def landmark_boxes(camera: Camera, landmarks_w: np.ndarray, landmark_bound: float) -> np.ndarray:
+    """World boxes ``(k, 3, 2)`` of the landmarks: ``decimal_box(p, bound)`` widened for ``t_rc``.
+
+    Each coordinate box contains ``P ± B`` for the decimals ``P``, ``B`` read
+    as the coordinate and the bound, widened by the bound of the reading
+    error of the camera translation (:func:`camera_model_errors`).
+    """
+    pts = np.ascontiguousarray(np.asarray(landmarks_w, float).reshape(-1, 3))
+    lo, hi = decimal_boxes(pts.ravel(), float(landmark_bound))
+    t = camera_model_errors(camera).translation
+    P = np.empty((pts.shape[0], 3, 2))
+    P[:, :, 0] = _shifted(lo, -t).reshape(-1, 3)
+    P[:, :, 1] = _shifted(hi, t).reshape(-1, 3)
+    return P
+
+
+@njit(cache=True, error_model="numpy")
+def _shifted(x, d):
+    """``x + d`` rounded outward (down for ``d < 0``, up otherwise)."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = add_down(x[i], d) if d < 0.0 else add_up(x[i], d)
     return out
 
 
@@ -764,12 +1044,13 @@ class FrameData:
     """Constant data of one frame's observation constraints (arrays for Numba)."""
 
     P: np.ndarray  # (k, 3, 2) landmark world boxes
-    AB: np.ndarray  # (k, 4) undistorted normalized enclosures
+    AB: np.ndarray  # (k, 4) undistorted normalized enclosures, widened for M
     RAY: np.ndarray  # (k, 3, 2) line-of-sight enclosures R_rc (a, b, 1), robot frame
     M: np.ndarray  # R_rc^T
     t_rc: np.ndarray
 
     @classmethod
+    @round_to_nearest
     def build(
         cls,
         camera: Camera,
@@ -778,14 +1059,22 @@ class FrameData:
         pixel_bound: float,
         landmark_bound: float,
     ) -> FrameData:
+        """The frame's constraint data, sound for the decimals the inputs were read from.
+
+        ``P`` from :func:`landmark_boxes`; ``AB`` from
+        :func:`undistort_pixel_box`, widened because the contractor inverts
+        ``R_rc`` by its transpose (:func:`_rotation_widened`); ``RAY`` from
+        the interval entries of ``R_rc``.
+        """
         landmarks_w = np.asarray(landmarks_w, float).reshape(-1, 3)
         k = landmarks_w.shape[0]
-        P = np.empty((k, 3, 2))
-        P[:, :, 0] = [[sub_down(c, landmark_bound) for c in row] for row in landmarks_w] if k else 0
-        P[:, :, 1] = [[add_up(c, landmark_bound) for c in row] for row in landmarks_w] if k else 0
+        P = landmark_boxes(camera, landmarks_w, landmark_bound)
         AB = undistort_pixel_box(camera, uv, pixel_bound) if k else np.empty((0, 4))
-        R_rc = np.ascontiguousarray(camera.R_rc)
-        return cls(P, AB, _rays(R_rc, AB), np.ascontiguousarray(R_rc.T), camera.t_rc.copy())
+        model = camera_model_errors(camera)
+        RAY = _rays(model.R_lo, model.R_hi, AB)
+        AB = _rotation_widened(AB, model.rotation)
+        M = np.ascontiguousarray(camera.R_rc.T)
+        return cls(P, AB, RAY, M, camera.t_rc.copy())
 
 
 class CtcFrame(Contractor):
@@ -818,6 +1107,7 @@ class CtcFrame(Contractor):
         self.use_bearing = use_bearing
         self.contract_attitude = contract_attitude
 
+    @round_to_nearest
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         d = self.data
         if d.P.shape[0] == 0:

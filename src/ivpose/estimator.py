@@ -43,6 +43,7 @@ import numpy as np
 from . import angles
 from .contractors import FrameData
 from .dataset import SENSOR_MAX_AGE, Dataset
+from .interval.fpu import round_to_nearest
 from .paving import DEFAULT_EPS, Subpaving
 from .predict import Predictor
 from .results import Epoch
@@ -279,6 +280,7 @@ class Estimator:
 
     # -- the two steps ---------------------------------------------------------
 
+    @round_to_nearest
     def predict(self, t: float) -> Epoch | None:
         """Propagate the domain to time ``t``; a ``predict`` epoch, or None if unknown."""
         if not self.has_domain or not self.config.use_prediction:
@@ -297,6 +299,7 @@ class Estimator:
             extra=self._integrity() if self.config.fault_policy in ROBUST_POLICIES else {},
         )
 
+    @round_to_nearest
     def update(self, i: int) -> Epoch:
         """Set inversion at the image epoch of frame index ``i``."""
         ds, cfg = self.ds, self.config
@@ -485,6 +488,7 @@ class Estimator:
         )
 
 
+@round_to_nearest
 def predict_times(t0: float, t1: float, rate: float) -> list[float]:
     """Times ``k / rate`` strictly between ``t0`` and ``t1``."""
     k0 = math.floor(t0 * rate) + 1

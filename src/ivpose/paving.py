@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from .contractors import Contractor, CtcFrame, contract_frame_batch
-from .interval.fpu import ensure_round_to_nearest
+from .interval.fpu import round_to_nearest
 
 #: Default precision: 2 cm in x, y; z, roll, pitch not bisected; 0.5° in yaw.
 DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
@@ -113,6 +113,7 @@ def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray
     return _split_dims(lo, hi, np.asarray(eps, float))
 
 
+@round_to_nearest
 def outer_sivia(
     ctc: Contractor,
     prior_lo: np.ndarray,
@@ -136,7 +137,6 @@ def outer_sivia(
         unsplit (still sound).
     """
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
-    ensure_round_to_nearest()
     work_lo = np.array(prior_lo, float).reshape(1, -1)
     work_hi = np.array(prior_hi, float).reshape(1, -1)
     done_lo, done_hi = [], []
@@ -359,6 +359,7 @@ def _hull_paver_kernel(
     return lo[:n].copy(), hi[:n].copy(), n_ctc, truncated
 
 
+@round_to_nearest
 def hull_paving(
     ctc: CtcFrame,
     prior_lo: np.ndarray,
@@ -382,7 +383,6 @@ def hull_paving(
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     if not relax >= 1.0:
         raise ValueError(f"relax must be >= 1, got {relax!r}")
-    ensure_round_to_nearest()
     d = ctc.data
     if d.P.shape[0] == 0:
         lo = np.array(prior_lo, float).reshape(1, -1)

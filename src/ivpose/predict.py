@@ -85,8 +85,8 @@ import numpy as np
 from numba import njit
 
 from .interval import core as ia
-from .interval.fpu import ensure_round_to_nearest
-from .interval.rounding import add_down, add_up, next_up
+from .interval.fpu import round_to_nearest
+from .interval.rounding import add_down, add_up, decimal_box, next_up
 
 __all__ = ["Predictor", "step"]
 
@@ -451,15 +451,15 @@ def _propagate_kernel(q_lo, q_hi, t0, t1, times, rows_lo, rows_hi, max_step, tig
 
 @njit(cache=True)
 def _row_boxes(values, vel_bound, rate_bound):
-    """Outward-rounded ``value ± bound`` boxes, shape (n, 6) each."""
+    """``value ± bound`` boxes, shape (n, 6) each, sound for the decimals read
+    (:func:`~ivpose.interval.rounding.decimal_box`)."""
     n = values.shape[0]
     lo = np.empty((n, 6))
     hi = np.empty((n, 6))
     for i in range(n):
         for k in range(6):
             b = vel_bound if k < 3 else rate_bound
-            lo[i, k] = add_down(values[i, k], -b)
-            hi[i, k] = add_up(values[i, k], b)
+            lo[i, k], hi[i, k] = decimal_box(values[i, k], b)
     return lo, hi
 
 
@@ -482,6 +482,7 @@ def _check_step(max_step: float) -> float:
     return max_step
 
 
+@round_to_nearest
 def step(
     lo: np.ndarray,
     hi: np.ndarray,
@@ -522,7 +523,6 @@ def step(
         ``[lo, hi]``. Angles are not wrapped. An empty input gives an empty
         box (``lo = inf``, ``hi = -inf``).
     """
-    ensure_round_to_nearest()
     q_lo, q_hi = _as_box(lo, hi, "state")
     ul, uh = _as_box(u_lo, u_hi, "input")
     dt = float(dt)
@@ -552,6 +552,7 @@ class Predictor:
         As in :func:`step`.
     """
 
+    @round_to_nearest
     def __init__(
         self,
         velocity: np.ndarray,
@@ -585,6 +586,7 @@ class Predictor:
             raise ValueError(f"t={t!r} is before the first velocity row ({self.times[0]!r})")
         return self.rows_lo[i].copy(), self.rows_hi[i].copy()
 
+    @round_to_nearest
     def propagate(
         self, lo: np.ndarray, hi: np.ndarray, t0: float, t1: float
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -603,7 +605,6 @@ class Predictor:
         lo, hi : ndarray, shape (6,)
             New arrays (the inputs are not modified).
         """
-        ensure_round_to_nearest()
         q_lo, q_hi = _as_box(lo, hi, "state")
         t0, t1 = float(t0), float(t1)
         if not (math.isfinite(t0) and math.isfinite(t1)):

@@ -80,7 +80,7 @@ from .contractors import (
     hc4_detection,
     new_scratch,
 )
-from .interval.fpu import ensure_round_to_nearest
+from .interval.fpu import round_to_nearest
 from .paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
 from .solver import ErrorBounds
 
@@ -342,6 +342,7 @@ class CtcQFrame(Contractor):
         self.use_bearing = use_bearing
         self.contract_attitude = contract_attitude
 
+    @round_to_nearest
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         d = self.data
         if d.P.shape[0] == 0:
@@ -357,6 +358,7 @@ class CtcQFrame(Contractor):
 # ---------------------------------------------------------------------------
 
 
+@round_to_nearest
 def solve_frame_relaxed(
     data: FrameData,
     prior_lo: np.ndarray,
@@ -374,7 +376,6 @@ def solve_frame_relaxed(
     :class:`CtcQFrame` (the compiled hull paver is wired to the strict
     contractor, see docs/robustness.md).
     """
-    ensure_round_to_nearest()
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     if q <= 0:
         return hull_paving(CtcFrame(data, rel_tol=rel_tol), prior_lo, prior_hi, eps, max_boxes)
@@ -382,6 +383,7 @@ def solve_frame_relaxed(
     return outer_sivia(ctc, prior_lo, prior_hi, eps, max_boxes)
 
 
+@round_to_nearest
 def inconsistent_detections(
     data: FrameData, paving: Subpaving, rel_tol: float = 0.05, inner_sweeps: int = 4
 ) -> np.ndarray:
@@ -391,7 +393,6 @@ def inconsistent_detections(
     detection j alone gives the empty set. An empty subpaving isolates
     nothing (there is no retained domain to contradict).
     """
-    ensure_round_to_nearest()
     k = data.P.shape[0]
     if paving.is_empty or k == 0:
         return np.zeros(k, dtype=bool)
@@ -454,6 +455,7 @@ def _empty_paving() -> Subpaving:
     return Subpaving(np.empty((0, POSE_DIM)), np.empty((0, POSE_DIM)))
 
 
+@round_to_nearest
 def solve_robust_data(
     data: FrameData,
     prior_lo: np.ndarray,
@@ -485,7 +487,6 @@ def solve_robust_data(
     -------
     RobustResult
     """
-    ensure_round_to_nearest()
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     k = data.P.shape[0]
     prior_lo = np.asarray(prior_lo, float)
@@ -532,6 +533,7 @@ def solve_robust_data(
     return RobustResult(_empty_paving(), None, none, None, n_solves)
 
 
+@round_to_nearest
 def solve_frame_robust(
     camera: Camera,
     landmarks_w: np.ndarray,
@@ -577,7 +579,6 @@ def solve_frame_robust(
         the refined domain; ``q = None`` and an empty domain when more than
         ``q_max`` detections would have to be faulty.
     """
-    ensure_round_to_nearest()
     data = FrameData.build(camera, landmarks_w, uv, bounds.pixel, bounds.landmark)
     return solve_robust_data(
         data, prior_lo, prior_hi, q_max=q_max, eps=eps, max_boxes=max_boxes,

@@ -8,7 +8,8 @@ import numpy as np
 
 from .camera import Camera
 from .contractors import CtcFrame, FrameData
-from .interval.fpu import ensure_round_to_nearest
+from .interval.fpu import round_to_nearest
+from .interval.rounding import decimal_box
 from .paving import DEFAULT_EPS, Subpaving, hull_paving, outer_sivia
 
 
@@ -19,28 +20,27 @@ class ErrorBounds(Protocol):
     landmark: float
 
 
+@round_to_nearest
 def prior_box(
     z: float, roll: float, pitch: float, altitude_bound: float, attitude_bound: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's prior: x, y unbounded, z/roll/pitch measured ± bound, yaw in [-π, π]."""
+    """The paper's prior: x, y unbounded, z/roll/pitch measured ± bound, yaw in [-π, π].
+
+    Each measured box contains the decimal value ± the decimal bound they
+    were read from (:func:`~ivpose.interval.rounding.decimal_box`).
+    """
     pi_hi = np.nextafter(np.pi, np.inf)
-    lo = np.array(
-        [
-            -np.inf,
-            -np.inf,
-            z - altitude_bound,
-            roll - attitude_bound,
-            pitch - attitude_bound,
-            -pi_hi,
-        ]
-    )
-    hi = np.array(
-        [np.inf, np.inf, z + altitude_bound, roll + attitude_bound, pitch + attitude_bound, pi_hi]
-    )
-    # widen by one ulp so that the decimal arithmetic above cannot lose the truth
-    return np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)
+    boxes = [
+        decimal_box(float(z), float(altitude_bound)),
+        decimal_box(float(roll), float(attitude_bound)),
+        decimal_box(float(pitch), float(attitude_bound)),
+    ]
+    lo = np.array([-np.inf, -np.inf, *(b[0] for b in boxes), -pi_hi])
+    hi = np.array([np.inf, np.inf, *(b[1] for b in boxes), pi_hi])
+    return lo, hi
 
 
+@round_to_nearest
 def solve_frame(
     camera: Camera,
     landmarks_w: np.ndarray,
@@ -91,7 +91,6 @@ def solve_frame(
     Subpaving
         Empty when the detections are inconsistent with the bounds and prior.
     """
-    ensure_round_to_nearest()  # the error-free rounding needs it (codac changes it)
     data = FrameData.build(camera, landmarks_w, uv, bounds.pixel, bounds.landmark)
     ctc = CtcFrame(data, rel_tol=rel_tol, contract_attitude=contract_attitude)
     eps = DEFAULT_EPS if eps is None else eps

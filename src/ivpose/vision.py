@@ -87,9 +87,10 @@ import numpy as np
 from numba import njit
 
 from .camera import Camera
-from .contractors import distortion_terms
+from .contractors import camera_model_errors, distortion_terms, landmark_boxes, rotation_margins
 from .interval.core import add, cos, div, mul, scale, sin, sub
-from .interval.fpu import ensure_round_to_nearest
+from .interval.fpu import round_to_nearest
+from .interval.rounding import add_up, decimal_up, div_up, sub_down
 from .render import normalized_to_pixels, pixels_to_normalized
 
 # ----------------------------------------------------------------------------
@@ -358,8 +359,13 @@ def _trig(lo, hi, trig):
 
 
 @njit(cache=True)
-def _project_one(lo, hi, trig, P, M, t_rc, intr, dist, has_dist, pixel):
-    """Enlarged pixel box ``(status, u_lo, u_hi, v_lo, v_hi)`` of one landmark box ``P`` (3, 2)."""
+def _project_one(lo, hi, trig, P, M, t_rc, model, dist, has_dist, pixel):
+    """Enlarged pixel box ``(status, u_lo, u_hi, v_lo, v_hi)`` of one landmark box ``P`` (3, 2).
+
+    ``model`` (10,): the intervals of ``fx, fy, cx, cy`` (lower bounds then
+    upper bounds), the bound ``delta`` of ``||R_rc^T R_dec - I||`` and the
+    distortion reading error (:func:`~ivpose.contractors.camera_model_errors`).
+    """
     crl, crh, srl, srh = trig[0, 0], trig[0, 1], trig[1, 0], trig[1, 1]
     cpl, cph, spl, sph = trig[2, 0], trig[2, 1], trig[3, 0], trig[3, 1]
     cyl, cyh, syl, syh = trig[4, 0], trig[4, 1], trig[5, 0], trig[5, 1]
@@ -402,6 +408,10 @@ def _project_one(lo, hi, trig, P, M, t_rc, intr, dist, has_dist, pixel):
         return 2, -math.inf, math.inf, -math.inf, math.inf  # depth may be ~0: unbounded
     al, ah = div(cam[0, 0], cam[0, 1], Zl, Zh)
     bl, bh = div(cam[1, 0], cam[1, 1], Zl, Zh)
+    # M h = (I + E) p_c: p_c = (I + E)^-1 M h, ||(I + E)^-1 - I|| <= delta / (1 - delta)
+    delta = model[8]
+    wa, wb = rotation_margins(al, ah, bl, bh, div_up(delta, sub_down(1.0, delta)))
+    al, ah, bl, bh = sub_down(al, wa), add_up(ah, wa), sub_down(bl, wb), add_up(bh, wb)
     if has_dist:
         k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
         radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
@@ -409,11 +419,14 @@ def _project_one(lo, hi, trig, P, M, t_rc, intr, dist, has_dist, pixel):
         nal, nah = add(ml, mh, tal, tah)
         ml, mh = mul(bl, bh, radl, radh)
         nbl, nbh = add(ml, mh, tbl, tbh)
-        al, ah, bl, bh = nal, nah, nbl, nbh
-    ul, uh = scale(intr[0], al, ah)
-    ul, uh = add(ul, uh, intr[2], intr[2])
-    vl, vh = scale(intr[1], bl, bh)
-    vl, vh = add(vl, vh, intr[3], intr[3])
+        e = model[9]  # reading error of the coefficients (points inside the domain)
+        al, ah, bl, bh = sub_down(nal, e), add_up(nah, e), sub_down(nbl, e), add_up(nbh, e)
+    ul, uh = mul(model[0], model[4], al, ah)
+    ul, uh = add(ul, uh, model[2], model[6])
+    vl, vh = mul(model[1], model[5], bl, bh)
+    vl, vh = add(vl, vh, model[3], model[7])
+    # a detection read from a decimal D within the bound lands in [lo, hi] (monotone rounding)
+    pixel = decimal_up(pixel)
     ul, uh = add(ul, uh, -pixel, pixel)
     vl, vh = add(vl, vh, -pixel, pixel)
     if ul == -math.inf or uh == math.inf or vl == -math.inf or vh == math.inf:
@@ -422,18 +435,18 @@ def _project_one(lo, hi, trig, P, M, t_rc, intr, dist, has_dist, pixel):
 
 
 @njit(cache=True)
-def _projection_boxes_kernel(lo, hi, P, M, t_rc, intr, dist, has_dist, pixel, out, status):
+def _projection_boxes_kernel(lo, hi, P, M, t_rc, model, dist, has_dist, pixel, out, status):
     """Enlarged pixel boxes of the landmarks (``P`` (L, 3, 2) world boxes) over a pose box."""
     trig = np.empty((6, 2))
     _trig(lo, hi, trig)
     for i in range(P.shape[0]):
-        st, ul, uh, vl, vh = _project_one(lo, hi, trig, P[i], M, t_rc, intr, dist, has_dist, pixel)
+        st, ul, uh, vl, vh = _project_one(lo, hi, trig, P[i], M, t_rc, model, dist, has_dist, pixel)
         status[i] = st
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = ul, uh, vl, vh
 
 
 @njit(cache=True)
-def _forward_consistent(lo, hi, P, uv, M, t_rc, intr, dist, has_dist, pixel, eps, max_boxes):
+def _forward_consistent(lo, hi, P, uv, M, t_rc, model, dist, has_dist, pixel, eps, max_boxes):
     """Whether the detections ``uv`` (k, 2) of landmark boxes ``P`` (k, 3, 2) may fit ``[lo, hi]``.
 
     Depth-first bisection of x, y and yaw: a box is rejected when a detection
@@ -465,7 +478,7 @@ def _forward_consistent(lo, hi, P, uv, M, t_rc, intr, dist, has_dist, pixel, eps
         ok = True
         for j in range(P.shape[0]):
             st, ul, uh, vl, vh = _project_one(
-                blo, bhi, trig, P[j], M, t_rc, intr, dist, has_dist, pixel
+                blo, bhi, trig, P[j], M, t_rc, model, dist, has_dist, pixel
             )
             if st == 0 or (st == 1 and not (ul <= uv[j, 0] <= uh and vl <= uv[j, 1] <= vh)):
                 ok = False
@@ -491,15 +504,13 @@ def _forward_consistent(lo, hi, P, uv, M, t_rc, intr, dist, has_dist, pixel, eps
     return False
 
 
-def _landmark_boxes(lm: np.ndarray, bound: float) -> np.ndarray:
-    """``(L, 3, 2)`` outward-rounded boxes ``lm ± bound``."""
-    P = np.empty((len(lm), 3, 2))
-    for i in range(len(lm)):
-        for k in range(3):
-            P[i, k] = add(lm[i, k], lm[i, k], -bound, bound)
-    return P
+def _model_array(camera: Camera) -> np.ndarray:
+    """The ``model`` argument of :func:`_project_one`."""
+    m = camera_model_errors(camera)
+    return np.concatenate([m.intr_lo, m.intr_hi, [m.rotation, m.distortion]])
 
 
+@round_to_nearest
 def projection_boxes(
     camera: Camera,
     landmarks: np.ndarray,
@@ -534,19 +545,17 @@ def projection_boxes(
         :data:`BEHIND` (surely behind the camera: never detected),
         :data:`BOUNDED`, or :data:`UNBOUNDED` (the box is the whole plane).
     """
-    ensure_round_to_nearest()  # the error-free rounding of the interval core needs it
     lm = np.asarray(landmarks, float).reshape(-1, 3)
-    P = _landmark_boxes(lm, landmark_bound)
+    P = landmark_boxes(camera, lm, landmark_bound)
     out = np.full((len(lm), 4), np.nan)
     status = np.zeros(len(lm), np.int64)
-    intr = np.array([camera.fx, camera.fy, camera.cx, camera.cy])
     _projection_boxes_kernel(
         np.asarray(lo, float),
         np.asarray(hi, float),
         P,
         np.ascontiguousarray(camera.R_rc.T),
         camera.t_rc,
-        intr,
+        _model_array(camera),
         camera.distortion,
         camera.has_distortion,
         float(pixel_bound),
@@ -735,7 +744,7 @@ class _FrameContext:
         self.base = FrameData.build(
             camera, np.zeros((len(uv), 3)), uv, bounds.pixel, bounds.landmark
         )
-        self.P = _landmark_boxes(lm, bounds.landmark)
+        self.P = landmark_boxes(camera, lm, bounds.landmark)
 
     def contractor(self, assign: dict[int, int]):
         from .contractors import CtcFrame, FrameData
@@ -745,11 +754,11 @@ class _FrameContext:
         b = self.base
         return CtcFrame(FrameData(self.P[ls], b.AB[ds], b.RAY[ds], b.M, b.t_rc), rel_tol=0.05)
 
+    @round_to_nearest
     def consistent(self, assign: dict[int, int], lo: np.ndarray, hi: np.ndarray) -> bool:
         """False when the frame solver proves ``assign`` inconsistent in ``[lo, hi]``."""
         from .paving import hull_paving
 
-        ensure_round_to_nearest()
         cfg = self.cfg
         sp = hull_paving(self.contractor(assign), lo, hi, cfg.search_eps, cfg.search_max_boxes)
         return not sp.is_empty
@@ -764,12 +773,12 @@ class _ForwardCheck:
     """
 
     def __init__(self, camera: Camera, lm: np.ndarray, uv: np.ndarray, bounds, cfg):
-        self.P = _landmark_boxes(lm, bounds.landmark)
+        self.P = landmark_boxes(camera, lm, bounds.landmark)
         self.uv = np.ascontiguousarray(uv, dtype=float)
         self.args = (
             np.ascontiguousarray(camera.R_rc.T),
             camera.t_rc,
-            np.array([camera.fx, camera.fy, camera.cx, camera.cy]),
+            _model_array(camera),
             camera.distortion,
             camera.has_distortion,
             float(bounds.pixel),
@@ -777,10 +786,10 @@ class _ForwardCheck:
             int(cfg.forward_max_boxes),
         )
 
+    @round_to_nearest
     def consistent(self, assign: dict[int, int], lo: np.ndarray, hi: np.ndarray) -> bool:
         ds = sorted(assign)
         ls = [assign[d] for d in ds]
-        ensure_round_to_nearest()
         return bool(_forward_consistent(lo, hi, self.P[ls], self.uv[ds], *self.args))
 
 

@@ -475,3 +475,47 @@ def guard_rounding_mode() -> None:
         from .fpu import ensure_round_to_nearest
 
         ensure_round_to_nearest()
+
+
+# --- enclosures of decimal inputs --------------------------------------------------
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def decimal_down(x: float) -> float:
+    """Lower bound of every real that reads as the double ``x``.
+
+    Numbers read from text (Python's ``float``, hence PyYAML and the CSV
+    reader) are correctly rounded to nearest: the decimal written in the
+    file lies within half a gap of ``x``, so strictly between the
+    neighbours of ``x``. Infinities are exact.
+    """
+    return next_down(x) if math.isfinite(x) else x
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def decimal_up(x: float) -> float:
+    """Upper bound of every real that reads as the double ``x`` (see :func:`decimal_down`)."""
+    return next_up(x) if math.isfinite(x) else x
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def decimal_box(value: float, bound: float):
+    """``(lo, hi)`` containing ``D ± B`` for all decimals ``D``, ``B`` read as ``value``, ``bound``.
+
+    The measured-value box of the bounded-error model, outward rounded:
+    ``[decimal_down(value) - decimal_up(bound), decimal_up(value) +
+    decimal_up(bound)]``, one ulp of each input wider than ``value ±
+    bound``.
+    """
+    b = decimal_up(bound)
+    return sub_down(decimal_down(value), b), add_up(decimal_up(value), b)
+
+
+@njit(cache=True, error_model="numpy")
+def decimal_boxes(values: np.ndarray, bound: float):
+    """:func:`decimal_box` of every element of a 1-D array: ``(lo, hi)`` arrays."""
+    lo = np.empty(values.shape[0])
+    hi = np.empty(values.shape[0])
+    for i in range(values.shape[0]):
+        lo[i], hi[i] = decimal_box(values[i], bound)
+    return lo, hi
