@@ -27,7 +27,7 @@ import pytest
 
 from ivpose.camera import Camera
 from ivpose.contractors import CtcFrame, FrameData, undistort_pixel_box
-from ivpose.estimator import EstimatorConfig, run_flight
+from ivpose.estimator import EstimatorConfig, intersect_angles, recentre_angles, run_flight
 from ivpose.interval.fpu import (
     FE_TONEAREST,
     ROUNDING_MODES,
@@ -221,7 +221,12 @@ def _frame_inputs() -> SimpleNamespace:
         box_hi[2, 5] -= 0.04
         bad = uv.copy()
         bad[0] += 40.0
-        return SimpleNamespace(lm=lm, uv=uv, bad=bad, box_lo=box_lo, box_hi=box_hi)
+        turned_lo, turned_hi = box_lo[0].copy(), box_hi[0].copy()
+        turned_lo[5] += 7.3
+        turned_hi[5] += 7.3
+        return SimpleNamespace(
+            lm=lm, uv=uv, bad=bad, box_lo=box_lo, box_hi=box_hi, turned=(turned_lo, turned_hi)
+        )
 
 
 def _results() -> dict[str, np.ndarray]:
@@ -255,6 +260,10 @@ def _results() -> dict[str, np.ndarray]:
     res["step_lo"], res["step_hi"] = step(
         box_lo[0], box_hi[0], pred.rows_lo[3], pred.rows_hi[3], 0.1
     )
+    y_lo, y_hi = f.turned[0].copy(), f.turned[1].copy()
+    recentre_angles(y_lo, y_hi)
+    res["recentred"] = np.concatenate([y_lo, y_hi])
+    res["intersected"] = np.concatenate(intersect_angles(y_lo, y_hi, *f.turned))
     res["proj"] = projection_boxes(d.cam, d.lm, b.landmark, b.pixel, box_lo[0], box_hi[0])[0]
     return res
 
@@ -278,7 +287,7 @@ def _flight() -> list:
 
 @pytest.mark.parametrize("mode", [m for m in MODES if m != "nearest"])
 def test_entry_points_give_the_same_bits_in_every_mode(mode: str) -> None:
-    """Frame data, contractors, solvers, predictor, association: identical results."""
+    """Frame data, contractors, solvers, predictor, estimator, association: identical results."""
     expected = _nearest_results()
     with caller_mode(mode):
         got = _results()

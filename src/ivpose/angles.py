@@ -17,8 +17,10 @@ angles. The functions here never lose an angle under that rule:
 ``2π`` is not a double: it lies strictly between the consecutive doubles
 ``TWO_PI_LO = fl(2π)`` (``2.45e-16`` short) and ``TWO_PI_HI``, so
 ``2kπ`` is enclosed by ``k·[TWO_PI_LO, TWO_PI_HI]`` multiplied with
-directed rounding (:mod:`ivpose.interval.rounding`). Scalar Python on
-purpose: these run a few times per image epoch, on the estimator's state.
+directed rounding (:mod:`ivpose.interval.rounding`), in round-to-nearest
+whatever the caller's mode (:func:`~ivpose.interval.fpu.round_to_nearest`).
+Scalar Python on purpose: these run a few times per image epoch, on the
+estimator's state.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from __future__ import annotations
 import math
 
 from .interval.core import TWO_PI_HI, TWO_PI_LO
-from .interval.fpu import ensure_round_to_nearest
+from .interval.fpu import round_to_nearest
 from .interval.rounding import add_down, add_up, mul_down, mul_up
 
 __all__ = ["covers_circle", "intersect", "recentre", "shift", "two_k_pi"]
@@ -36,9 +38,9 @@ EMPTY = (math.inf, -math.inf)
 _MAX_TURN_ARG = 2.0**50
 
 
+@round_to_nearest
 def two_k_pi(k: int) -> tuple[float, float]:
     """Outward enclosure ``[lo, hi]`` of ``2kπ`` (``(0, 0)`` for ``k = 0``)."""
-    ensure_round_to_nearest()  # the directed rounding needs round-to-nearest
     kf = float(k)
     if not math.isfinite(kf) or kf != k or kf != math.floor(kf):
         raise ValueError(f"k must be an integer exactly representable as a float, got {k!r}")
@@ -48,6 +50,7 @@ def two_k_pi(k: int) -> tuple[float, float]:
     return mul_down(k, TWO_PI_HI), mul_up(k, TWO_PI_LO)
 
 
+@round_to_nearest
 def shift(lo: float, hi: float, k: int) -> tuple[float, float]:
     """Enclosure of ``[lo, hi] + 2kπ`` (outward rounded; unchanged for ``k = 0``)."""
     if k == 0:
@@ -56,6 +59,7 @@ def shift(lo: float, hi: float, k: int) -> tuple[float, float]:
     return add_down(lo, s_lo), add_up(hi, s_hi)
 
 
+@round_to_nearest
 def recentre(lo: float, hi: float) -> tuple[float, float]:
     """The set ``[lo, hi]`` shifted by ``2kπ`` so that its centre lies in ``[-π, π)``.
 
@@ -68,12 +72,13 @@ def recentre(lo: float, hi: float) -> tuple[float, float]:
     return shift(lo, hi, -k)
 
 
+@round_to_nearest
 def covers_circle(lo: float, hi: float) -> bool:
     """Whether ``[lo, hi]`` certainly holds every angle (its width is at least 2π)."""
-    ensure_round_to_nearest()
     return lo <= hi and add_down(hi, -lo) >= TWO_PI_HI
 
 
+@round_to_nearest
 def intersect(a_lo: float, a_hi: float, b_lo: float, b_hi: float) -> tuple[float, float]:
     """An interval holding every angle that lies in both ``[a]`` and ``[b]`` modulo 2π.
 

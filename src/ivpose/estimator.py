@@ -131,6 +131,7 @@ class EstimatorConfig:
             raise ValueError("predict_rate must be >= 0")
 
 
+@round_to_nearest
 def recentre_angles(lo: np.ndarray, hi: np.ndarray) -> None:
     """Shift roll, pitch and yaw by 2kπ each so that their centres lie in [-π, π) (in place).
 
@@ -140,6 +141,7 @@ def recentre_angles(lo: np.ndarray, hi: np.ndarray) -> None:
         lo[c], hi[c] = angles.recentre(float(lo[c]), float(hi[c]))
 
 
+@round_to_nearest
 def intersect_angles(
     a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -158,6 +160,7 @@ def intersect_angles(
     return lo, hi
 
 
+@round_to_nearest
 def sensor_prior_box(ds: Dataset, i: int, predictor: Predictor) -> tuple[np.ndarray, np.ndarray]:
     """Prior box at the time of frame index ``i`` from its altitude and attitude rows.
 
