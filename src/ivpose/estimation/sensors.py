@@ -15,6 +15,8 @@ import numpy as np
 
 from ivpose.estimation.frame import prior_box
 from ivpose.estimation.prediction import Predictor
+from ivpose.interval.fpu import round_to_nearest
+from ivpose.interval.rounding import decimal_box
 from ivpose.model.angles import PITCH, ROLL, YAW, Z, covers_circle, intersect_boxes
 from ivpose.model.bounds import Bounds
 from ivpose.model.measurements import (
@@ -109,6 +111,7 @@ class SensorRows:
             raise ValueError(f"t={t!r}: no {which} row within {SENSOR_MAX_AGE} s before it")
         return k_alt, k_att
 
+    @round_to_nearest
     def prior(self, t: float, predictor: Predictor | None) -> tuple[np.ndarray, np.ndarray]:
         """Prior box at ``t`` from the altitude and attitude rows.
 
@@ -164,6 +167,7 @@ class SensorRows:
                     lo[c], hi[c] = lo[YAW], hi[YAW]  # any angle, as the prior's yaw
         return lo, hi
 
+    @round_to_nearest
     def position_box(
         self, t: float, predictor: Predictor | None
     ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -179,9 +183,8 @@ class SensorRows:
         t_fix, bound = float(self.fixes.rows[k, 0]), float(self.fixes.rows[k, 4])
         xyz = self.fixes.rows[k, 1:4]
         lo, hi = np.full(6, -np.inf), np.full(6, np.inf)
-        # one ulp outward: the subtraction and addition are rounded to nearest
-        lo[:3] = np.nextafter(xyz - bound, -np.inf)
-        hi[:3] = np.nextafter(xyz + bound, np.inf)
+        for c in range(3):  # sound for the decimals the fix was given in
+            lo[c], hi[c] = decimal_box(float(xyz[c]), bound)
         if t_fix < t:
             if predictor is None or t_fix < predictor.times[0]:
                 return None
