@@ -18,6 +18,7 @@ from ivpose.evaluation.experiment import (
     METHODS,
     PAPER_TABLE1,
     PAPER_TABLE2,
+    RunOutput,
     altitude_label,
     blind,
     dataset_name,
@@ -26,10 +27,12 @@ from ivpose.evaluation.experiment import (
     run_ivpose,
     run_name,
     run_paper_experiment,
+    write_and_score,
 )
 from ivpose.evaluation.score import score
-from ivpose.io.dataset import load_dataset
+from ivpose.io.dataset import load_dataset, write_dataset
 from ivpose.io.results import read_results
+from ivpose.model.epoch import Epoch
 from ivpose.sim.simulate import ALTITUDE_BOUNDS, simulate
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -96,6 +99,24 @@ def test_estimators_get_no_ground_truth():
         run_baselines(ds)
 
 
+def test_run_folder_has_both_evo_sides_named_after_the_method(tmp_path):
+    """``results/<name>/<name>.tum`` (evo's label) beside ``estimate.tum`` and
+    ``groundtruth.tum``."""
+    write_dataset(simulate("paper", seed=3, duration=1.0), tmp_path / "dataset")
+    ds = load_dataset(tmp_path / "dataset")
+    epochs = []
+    for t, f in zip(ds.frame_t.tolist(), ds.frame_ids.tolist(), strict=True):
+        truth = ds.truth_at(t)
+        epochs.append(Epoch(t, f, "image", "ok", 4, 1, truth - 0.1, truth + 0.1, truth))
+    run = RunOutput("ekf", 3, 0.001, epochs, wall_time=1.0)
+    sc = write_and_score(tmp_path, run, ds, tmp_path / "dataset", {}, "results/ekf")
+    folder = tmp_path / "results" / "ekf"
+    estimate = (folder / "estimate.tum").read_text()
+    assert len(estimate.splitlines()) == ds.n_frames == sc.n_image
+    assert (folder / "ekf.tum").read_text() == estimate
+    assert len((folder / "groundtruth.tum").read_text().splitlines()) == len(ds.groundtruth)
+
+
 # ----------------------------------------------------------------------------
 # The command on a short flight
 # ----------------------------------------------------------------------------
@@ -106,8 +127,10 @@ def test_command_writes_every_file(demo):
     out, data, output = demo
     assert (out / "report.md").stat().st_size > 0
     for name in [*METHODS, *(run_name("ivpose", b) for b in ALTITUDE_BOUNDS)]:
-        for f in ("epochs.csv", "estimate.tum", "summary.json"):
+        for f in ("epochs.csv", "estimate.tum", "summary.json", "groundtruth.tum"):
             assert (out / "results" / name / f).is_file(), (name, f)
+        folder = out / "results" / name  # evo labels a trajectory by its file name
+        assert (folder / f"{name}.tum").read_text() == (folder / "estimate.tum").read_text()
         assert data["results"][name] == f"results/{name}"
     for b in ALTITUDE_BOUNDS:
         ds = load_dataset(out / dataset_name(b))

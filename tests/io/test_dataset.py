@@ -101,6 +101,26 @@ def test_missing_file(folder: Path, name: str) -> None:
     refused(folder, f"{name}: file is missing")
 
 
+def test_detections_optional_on_request(folder: Path, small: Dataset, tmp_path: Path) -> None:
+    """A dataset whose detections are still to be tracked from its images."""
+    (folder / "detections.csv").unlink()
+    refused(folder, "detections.csv: file is missing", "ivpose track")
+    ds = load_dataset(folder, require_detections=False)
+    assert len(ds.detections) == ds.n_frames
+    assert all(len(ids) == 0 and uv.shape == (0, 2) for ids, uv in ds.detections)
+    # a detections.csv that is there is still validated
+    (folder / "detections.csv").write_text("frame,landmark_id,u,v\n0,99,1.0,2.0\n")
+    with pytest.raises(DatasetError, match="unknown landmark id 99"):
+        load_dataset(folder, require_detections=False)
+    # the writer leaves it out (and removes a stale one) on request
+    write_dataset(small, tmp_path / "w", detections=False)
+    assert not (tmp_path / "w" / "detections.csv").exists()
+    write_dataset(small, tmp_path / "w")
+    write_dataset(small, tmp_path / "w", detections=False)
+    assert not (tmp_path / "w" / "detections.csv").exists()
+    assert load_dataset(tmp_path / "w", require_detections=False).n_frames == small.n_frames
+
+
 @pytest.mark.parametrize(
     "name, header, problem",
     [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import random
 from pathlib import Path
@@ -134,6 +135,52 @@ def test_tum_quaternion_of_a_known_pose(tmp_path: Path, ds: Dataset) -> None:
     line = (tmp_path / "r" / "estimate.tum").read_text().splitlines()[0].split()
     assert line[0] == ds.frame_t_text[0]
     assert np.allclose([float(v) for v in line[4:]], [0, 0, np.sqrt(0.5), np.sqrt(0.5)])
+
+
+def _tum_rows(path: Path) -> np.ndarray:
+    """A TUM file parsed as evo does (space-separated, 8 columns)."""
+    return np.loadtxt(path, delimiter=" ", ndmin=2)
+
+
+def test_groundtruth_tum_beside_estimate(written, ds: Dataset) -> None:
+    """Both sides of an evo comparison, in the same format, times and frames."""
+    out, _, _ = written
+    gt = _tum_rows(out / "groundtruth.tum")
+    est = _tum_rows(out / "estimate.tum")
+    assert gt.shape == (len(ds.groundtruth), 8)
+    assert np.array_equal(gt[:, :4], ds.groundtruth[:, :4])  # t and position, bit for bit
+    for row, truth in zip(gt, ds.groundtruth, strict=True):
+        qx, qy, qz, qw = row[4:]
+        R = np.array([
+            [1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+            [2 * (qx * qy + qz * qw), 1 - 2 * (qx**2 + qz**2), 2 * (qy * qz - qx * qw)],
+            [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx**2 + qy**2)],
+        ])  # fmt: skip
+        assert np.allclose(R, euler_zyx_to_matrix(*truth[4:]), atol=1e-12)
+    # every estimate time is a ground-truth time (the simulator has a row at every frame)
+    assert set(est[:, 0]) <= set(gt[:, 0])
+
+
+def test_groundtruth_tum_only_with_ground_truth(tmp_path: Path, ds: Dataset) -> None:
+    epochs = make_epochs(ds)
+    write_results(tmp_path / "r", ds, epochs, summarize(ds, epochs, {}))
+    assert (tmp_path / "r" / "groundtruth.tum").is_file()
+    blind = dataclasses.replace(ds, groundtruth=None)
+    write_results(tmp_path / "r", blind, epochs, summarize(blind, epochs, {}))  # stale: removed
+    assert not (tmp_path / "r" / "groundtruth.tum").exists()
+    assert (tmp_path / "r" / "estimate.tum").is_file()
+
+
+def test_trajectory_named_after_the_method(tmp_path: Path, ds: Dataset) -> None:
+    epochs = make_epochs(ds)
+    summary = summarize(ds, epochs, {})
+    write_results(tmp_path / "r", ds, epochs, summary, trajectory_name="ekf")
+    text = (tmp_path / "r" / "estimate.tum").read_text()
+    assert text and (tmp_path / "r" / "ekf.tum").read_text() == text
+    for bad in ("estimate", "groundtruth", "../x", "a/b", ".hidden"):
+        with pytest.raises(ResultError, match="trajectory name"):
+            write_results(tmp_path / "bad", ds, epochs, summary, trajectory_name=bad)
+        assert not (tmp_path / "bad").exists()
 
 
 def test_read_back(written) -> None:

@@ -13,7 +13,7 @@ from ivpose.cli import app
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
 from ivpose.evaluation.score import contains
 from ivpose.evaluation.tracking import detection_errors, error_quantiles, fig_detector_error
-from ivpose.io.dataset import load_dataset, write_dataset
+from ivpose.io.dataset import DatasetError, load_dataset, write_dataset
 from ivpose.io.images import ImageError, image_name, load_image, read_index
 from ivpose.io.results import read_results
 from ivpose.sim.render import write_flight_images
@@ -112,6 +112,21 @@ def test_cli_track_and_figure(flight, tmp_path) -> None:
         flight[0] / "ds" / "detections.csv"
     ).read_text()
     assert fig_detector_error(tmp_path / "again.png", flight[1].dataset) is not None
+
+
+def test_track_writes_detections_of_a_dataset_that_has_none(flight, tmp_path) -> None:
+    """A dataset with images and sensors but no detections.csv yet (e.g. imported)."""
+    ds_dir = _copy(flight, tmp_path)
+    (ds_dir / "detections.csv").unlink()
+    with pytest.raises(DatasetError, match="detections.csv: file is missing.*ivpose track"):
+        load_dataset(ds_dir)
+    res = CliRunner().invoke(
+        app, ["track", str(ds_dir / "images"), "--dataset", str(ds_dir), "--quiet"]
+    )
+    assert res.exit_code == 0, res.output
+    assert (ds_dir / "detections.csv").read_text() == (
+        flight[0] / "ds" / "detections.csv"
+    ).read_text()
 
 
 def test_black_frame_and_frame_without_squares(flight, tmp_path) -> None:

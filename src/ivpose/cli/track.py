@@ -11,7 +11,7 @@ from ivpose.cli.app import app, fail
 def track_command(
     frames: str = typer.Argument(..., help="Frames folder with index.csv (e.g. DIR/images)."),
     dataset: str = typer.Option(
-        ..., "--dataset", help="Dataset folder; detections.csv is replaced."
+        ..., "--dataset", help="Dataset folder; detections.csv is written (or replaced)."
     ),
     fig: str | None = typer.Option(
         None, "--fig", help="Also write the tracking-error figure (paper's Fig. 6) to this PNG."
@@ -35,7 +35,7 @@ def track_command(
     try:
         if fig is not None:
             check_output_file(fig, force=force, inputs=[dataset], option="--fig")
-        n_frames = load_dataset(dataset).n_frames
+        n_frames = load_dataset(dataset, require_detections=False).n_frames
     except ValueError as exc:
         fail(exc)
     columns = (

@@ -6,7 +6,8 @@ and PnP baselines, then writes
 
 * ``dataset/`` (and ``dataset-alt<b>/`` for the other altitude bounds):
   the simulated flights, ground truth included (for the scorer only);
-* ``results/<name>/``: one result folder per run (:func:`ivpose.io.results.write_results`);
+* ``results/<name>/``: one result folder per run (:func:`ivpose.io.results.write_results`),
+  its trajectory also as ``<name>.tum`` (evo labels a trajectory by its file name);
 * ``figures/*.png``: Figures 6-9 of the paper and a 2-D error comparison;
 * ``experiment.json`` and ``report.md``: Tables I and II beside the paper's
   numbers, the configuration, the seed(s) and the run times.
@@ -400,7 +401,9 @@ def write_and_score(
         **({"info": run.info} if run.info else {}),
     }
     folder = out / rel
-    write_results(folder, ds, run.epochs, summarize(ds, run.epochs, meta))
+    write_results(
+        folder, ds, run.epochs, summarize(ds, run.epochs, meta), trajectory_name=folder.name
+    )
     return score(ds, read_results(folder))
 
 

@@ -360,8 +360,21 @@ def _matrix(value: Any, key: str, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def _parse_camera(cam: Any) -> Camera:
-    """The ``camera`` section."""
+def parse_camera(cam: Any) -> Camera:
+    """The ``camera`` section of ``dataset.yaml`` as a :class:`~ivpose.model.camera.Camera`.
+
+    Parameters
+    ----------
+    cam : Any
+        The section as loaded from YAML (a mapping with ``width``, ``height``,
+        ``fx``, ``fy``, ``cx``, ``cy``, optional ``distortion`` and
+        ``T_robot_camera``).
+
+    Raises
+    ------
+    DatasetError
+        Naming the key (``dataset.yaml key 'camera.fx': ...``) and the problem.
+    """
     if not isinstance(cam, dict):
         raise _yaml_error("camera", "must be a mapping")
     size = {k: _integer(_get(cam, k, "camera"), f"camera.{k}") for k in ("width", "height")}
@@ -381,8 +394,21 @@ def _parse_camera(cam: Any) -> Camera:
         raise _yaml_error(f"{key}.rotation", str(exc)) from None
 
 
-def _parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The ``landmarks`` list: unique integer ids and finite positions."""
+def parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The ``landmarks`` list of ``dataset.yaml``: unique integer ids and finite positions.
+
+    Returns
+    -------
+    ids : ndarray
+        ``(L,)`` int64 landmark ids, in file order.
+    positions : ndarray
+        ``(L, 3)`` world positions.
+
+    Raises
+    ------
+    DatasetError
+        Naming the key (``landmarks[3].id``, ...) and the problem.
+    """
     if not isinstance(items, list):
         raise _yaml_error("landmarks", "must be a list of {id, x, y, z}")
     ids: list[int] = []
@@ -397,8 +423,15 @@ def _parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ids, np.int64), np.array(pos, float).reshape(-1, 3)
 
 
-def _parse_bounds(section: Any) -> Bounds:
-    """The ``bounds`` section: every bound present, finite and non-negative."""
+def parse_bounds(section: Any) -> Bounds:
+    """The ``bounds`` section of ``dataset.yaml``: every bound present, finite, non-negative.
+
+    Raises
+    ------
+    DatasetError
+        Naming the key (``bounds.pixel``, ...) and the problem; also for a zero
+        bound that no real sensor meets.
+    """
     if not isinstance(section, dict):
         raise _yaml_error("bounds", "must be a mapping")
     values = {}
@@ -413,8 +446,15 @@ def _parse_bounds(section: Any) -> Bounds:
     return Bounds(**values)
 
 
-def _read_yaml(path: Path) -> dict:
-    """Safe-load ``dataset.yaml`` into a mapping."""
+def read_yaml(path: Path) -> dict:
+    """Safe-load a ``dataset.yaml`` (or a file of the same layout) into a mapping.
+
+    Raises
+    ------
+    DatasetError
+        Missing or unreadable file, malformed YAML (with its line), or a top
+        level that is not a mapping; messages say ``dataset.yaml``.
+    """
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -543,13 +583,18 @@ def _format_check(doc: dict) -> None:
         raise _yaml_error("format", f"is {fmt!r}, expected {FORMAT!r}")
 
 
-def load_dataset(path: str | os.PathLike) -> Dataset:
+def load_dataset(path: str | os.PathLike, *, require_detections: bool = True) -> Dataset:
     """Read and validate a dataset folder.
 
     Parameters
     ----------
     path : path-like
         The dataset folder.
+    require_detections : bool
+        ``False`` accepts a folder without ``detections.csv`` (a dataset with
+        images whose detections ``ivpose track`` has yet to write); every
+        frame then has no detection. A ``detections.csv`` that is there is
+        always validated.
 
     Returns
     -------
@@ -564,14 +609,22 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     folder = Path(path)
     if not folder.is_dir():
         raise DatasetError(f"{folder}: dataset folder not found")
-    doc = _read_yaml(folder / "dataset.yaml")
+    doc = read_yaml(folder / "dataset.yaml")
     _format_check(doc)
     name = str(doc.get("name") if doc.get("name") is not None else folder.name)
-    camera = _parse_camera(_get(doc, "camera", ""))
-    landmark_ids, landmarks = _parse_landmarks(_get(doc, "landmarks", ""))
-    bounds = _parse_bounds(_get(doc, "bounds", ""))
+    camera = parse_camera(_get(doc, "camera", ""))
+    landmark_ids, landmarks = parse_landmarks(_get(doc, "landmarks", ""))
+    bounds = parse_bounds(_get(doc, "bounds", ""))
     frame_t, frame_ids, frame_text, frames = _frames(folder)
-    detections = _detections(folder, frame_ids, landmark_ids, camera, bounds.pixel)
+    if (folder / "detections.csv").exists():
+        detections = _detections(folder, frame_ids, landmark_ids, camera, bounds.pixel)
+    elif require_detections:
+        raise DatasetError(
+            f"detections.csv: file is missing ({folder / 'detections.csv'}); "
+            "for a dataset with images, 'ivpose track' writes it"
+        )
+    else:
+        detections = [(np.zeros(0, np.int64), np.zeros((0, 2))) for _ in frame_ids]
     attitude, att_table = _time_series(folder, "attitude.csv", ATTITUDE)
     _check_attitude_units(att_table, attitude, bounds.attitude)
     altitude, alt_table = _time_series(folder, "altitude.csv", ALTITUDE)
@@ -681,8 +734,8 @@ def _yaml_text(ds: Dataset) -> str:
         raise DatasetError(f"dataset.yaml: extras cannot be written as YAML ({exc})") from None
 
 
-def _dataset_texts(ds: Dataset) -> dict[str, str]:
-    """Every file of the dataset folder, as text."""
+def _dataset_texts(ds: Dataset, detections: bool = True) -> dict[str, str]:
+    """Every file of the dataset folder, as text (``detections.csv`` only if ``detections``)."""
     frame_rows = [[ds.frame_text(i), str(int(f))] for i, f in enumerate(ds.frame_ids)]
     det_rows = []
     for fid, (lids, uv) in zip(ds.frame_ids, ds.detections, strict=True):
@@ -698,6 +751,8 @@ def _dataset_texts(ds: Dataset) -> dict[str, str]:
     }
     if ds.groundtruth is not None:
         texts["groundtruth.csv"] = _series_text(GROUNDTRUTH, ds.groundtruth)
+    if not detections:
+        del texts["detections.csv"]
     return texts
 
 
@@ -736,15 +791,27 @@ def write_folder(
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def write_dataset(ds: Dataset, path: str | os.PathLike) -> None:
+def write_dataset(ds: Dataset, path: str | os.PathLike, *, detections: bool = True) -> None:
     """Write ``ds`` as a dataset folder (validated by reading it back).
+
+    Parameters
+    ----------
+    ds : Dataset
+    path : path-like
+    detections : bool
+        ``False`` writes no ``detections.csv`` (and removes a stale one): a
+        dataset whose detections are still to be tracked from its images.
 
     Raises
     ------
     DatasetError
         If the dataset does not satisfy the format; nothing is written then.
     """
-    write_folder(path, _dataset_texts(ds), DATASET_FILES, validate=load_dataset)
+
+    def validate(folder: Path) -> Dataset:
+        return load_dataset(folder, require_detections=detections)
+
+    write_folder(path, _dataset_texts(ds, detections), DATASET_FILES, validate=validate)
 
 
 def write_detections(ds: Dataset, folder: str | os.PathLike) -> Path:

@@ -1,7 +1,10 @@
 """Frames folders: ``index.csv`` (``frame,t,file``) and the images it lists.
 
-``ivpose simulate --images`` and the bag importer write such a folder,
-``ivpose track`` reads it.
+``index.csv`` has one row per image: ``t`` is the text of the frame's time
+exactly as ``frames.csv`` has it, ``file`` the image's name relative to the
+folder (``000123.png``, :func:`image_name`). ``ivpose simulate --images``
+and ``ivpose import rosbag`` write such a folder (:func:`write_index`),
+``ivpose track`` reads it (:func:`read_index`, :func:`load_image`).
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +28,16 @@ INDEX_HEADER = ("frame", "t", "file")
 def image_name(frame: int) -> str:
     """File name of a frame's image: ``000123.png``."""
     return f"{int(frame):06d}.png"
+
+
+def write_index(folder: str | os.PathLike, rows: Iterable[tuple[str, str, str]]) -> Path:
+    """Write ``folder/index.csv`` from ``(frame, t text, file)`` rows; return its path."""
+    path = Path(folder) / INDEX_NAME
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(INDEX_HEADER)
+        writer.writerows(rows)
+    return path
 
 
 class ImageError(DatasetError):

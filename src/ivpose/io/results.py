@@ -2,9 +2,15 @@
 
 :func:`write_results` checks the epochs against the dataset (every frame
 exactly one image row at the frame's time, consistent hulls), builds all
-three files in memory, writes them to a temporary folder, reads
+the files in memory, writes them to a temporary folder, reads
 ``epochs.csv`` back, and only then moves the files into place: on error
 nothing is written. :func:`read_results` is the strict reader.
+
+Beside the spec's files, a result folder gets ``groundtruth.tum`` (the
+dataset's ground truth in the TUM format of ``estimate.tum``) whenever the
+dataset has ground truth, and optionally a copy of ``estimate.tum`` named
+after the method (``ekf.tum``, ...), so that ``evo`` reads and labels both
+sides as they are.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from ivpose.model.flight import Dataset
 
 BOUND_COLUMNS = tuple(f"{ax}_{side}" for ax in AXES for side in ("lo", "hi"))
 EPOCH_COLUMNS = ("t", "frame", "kind", "status", "n_landmarks", "n_boxes", *BOUND_COLUMNS, *AXES)
-RESULT_FILES = ("epochs.csv", "estimate.tum", "summary.json")
+RESULT_FILES = ("epochs.csv", "estimate.tum", "summary.json", "groundtruth.tum")
 
 
 class ResultError(DatasetError):
@@ -153,8 +159,21 @@ def _sorted(epochs: Sequence[Epoch], frame_t: dict[int, float]) -> list[int]:
     return sorted(range(len(epochs)), key=key)
 
 
+def groundtruth_tum(dataset: Dataset) -> str:
+    """The dataset's ground-truth rows as TUM lines (``t x y z qx qy qz qw``).
+
+    Every row at its own time (``repr`` of the float), nothing interpolated;
+    the quaternion convention is the one of ``estimate.tum``. ``""`` without
+    ground truth.
+    """
+    gt = dataset.groundtruth
+    if gt is None:
+        return ""
+    return "".join(_tum_line(fmt_float(row[0]), row[1:]) + "\n" for row in gt)
+
+
 def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -> dict[str, str]:
-    """The three result files, as text (``frame_text``: image epoch index -> t text)."""
+    """The spec's three result files, as text (``frame_text``: image epoch index -> t text)."""
     extra_cols = list(dict.fromkeys(k for e in epochs for k in e.extra))
     rows, tum = [], []
     for n in _sorted(epochs, {n: float(text) for n, text in frame_text.items()}):
@@ -171,12 +190,29 @@ def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -
 
 
 def write_results(
-    out_dir: str | os.PathLike, dataset: Dataset, epochs: list[Epoch], summary: dict
+    out_dir: str | os.PathLike,
+    dataset: Dataset,
+    epochs: list[Epoch],
+    summary: dict,
+    trajectory_name: str | None = None,
 ) -> dict:
     """Write a result folder with ``summary`` as ``summary.json``; return the summary.
 
     The summary is computed by the caller (counts, scores and meta:
     :func:`ivpose.evaluation.score.summarize`); this module only writes.
+
+    Parameters
+    ----------
+    out_dir : path-like
+    dataset : Dataset
+        With ground truth, ``groundtruth.tum`` is written too (and a stale one
+        removed without).
+    epochs : list of Epoch
+    summary : dict
+        Goes to ``summary.json``.
+    trajectory_name : str, optional
+        Also write ``estimate.tum`` as ``<trajectory_name>.tum`` (evo labels a
+        trajectory by its file name).
 
     Raises
     ------
@@ -188,7 +224,16 @@ def write_results(
     frame_text = check_epochs(dataset, epochs)
     summary = json_ready(summary)
     texts = _texts(epochs, frame_text, summary)
-    write_folder(out_dir, texts, RESULT_FILES, validate=read_results)
+    if dataset.groundtruth is not None:
+        texts["groundtruth.tum"] = groundtruth_tum(dataset)
+    managed = RESULT_FILES
+    if trajectory_name is not None:
+        name = f"{trajectory_name}.tum"
+        if name in RESULT_FILES or Path(name).name != name or name.startswith("."):
+            raise ResultError(f"trajectory name {trajectory_name!r} is not a plain new file name")
+        texts[name] = texts["estimate.tum"]
+        managed = (*RESULT_FILES, name)
+    write_folder(out_dir, texts, managed, validate=read_results)
     return summary
 
 

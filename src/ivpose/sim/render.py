@@ -53,7 +53,6 @@ what :class:`FrameTruth` returns.
 
 from __future__ import annotations
 
-import csv
 import functools
 import math
 import os
@@ -66,7 +65,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ivpose.io.images import INDEX_HEADER, INDEX_NAME, image_name
+from ivpose.io.images import image_name, write_index
 from ivpose.model.camera import (
     Camera,
     euler_zyx_to_matrix,
@@ -748,10 +747,7 @@ def write_flight_images(
             rows.append((str(int(ds.frame_ids[i])), ds.frame_text(i), name))
             if on_frame is not None:
                 on_frame(i + 1, ds.n_frames)
-        with open(tmp / INDEX_NAME, "w", encoding="utf-8", newline="") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            writer.writerow(INDEX_HEADER)
-            writer.writerows(rows)
+        write_index(tmp, rows)
         if folder.exists():
             old = folder.parent / f".{folder.name}.{uuid.uuid4().hex[:12]}.old"
             os.rename(folder, old)

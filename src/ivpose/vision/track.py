@@ -4,7 +4,8 @@
 ``FRAMES/index.csv`` (``frame,t,file``, as written by ``ivpose simulate
 --images``) and the dataset folder ``DIR`` (camera, landmarks, bounds,
 sensor streams, ``frames.csv``), and writes the spec's ``detections.csv``
-into ``DIR`` (atomically: a temporary file renamed over the old one).
+into ``DIR`` (atomically: a temporary file renamed over the old one). ``DIR``
+may have no ``detections.csv`` yet (a dataset from ``ivpose import rosbag``).
 
 Association needs the predicted pose domain, so the estimator runs inside
 the tracker, frame by frame (:func:`track_frames`):
@@ -250,7 +251,7 @@ def track(
     frames : path-like
         Frames folder with ``index.csv`` (or the index file itself).
     dataset : path-like
-        Dataset folder; its ``detections.csv`` is replaced.
+        Dataset folder; its ``detections.csv`` is written (replaced if there).
     skip_bad_images : bool
         Treat a missing or corrupt image as a frame without detections
         (counted) instead of failing.
@@ -263,7 +264,7 @@ def track(
         Bad dataset folder; :class:`ImageError` for a bad frames folder or image.
         Nothing is written in that case.
     """
-    ds = load_dataset(dataset)
+    ds = load_dataset(dataset, require_detections=False)
     index = read_index(frames)
     source = str(Path(frames) / INDEX_NAME if Path(frames).is_dir() else Path(frames))
     rows = _match_index(ds, index, source)
