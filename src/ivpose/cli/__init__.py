@@ -6,7 +6,15 @@ everything it does is also scriptable from Python.
 
 from __future__ import annotations
 
-from ivpose.cli import bench, experiment, run, score, simulate, track  # noqa: F401 (registration)
+from ivpose.cli import (  # noqa: F401 (registration)
+    bench,
+    experiment,
+    import_,
+    run,
+    score,
+    simulate,
+    track,
+)
 from ivpose.cli.app import app
 
 __all__ = ["app"]
