@@ -60,8 +60,9 @@ def test_constraint_projects_within_n_sigma_and_reinitialises_beyond():
     ekf, _, _ = _filter([0.6, 1.1, 1.0, 0.0, 0.0, 3.05], sd)  # 40 cm = 4 σ outside: proven wrong
     out, info = hook(0, ekf)
     assert info["hybrid_reinit"] == 1
-    assert np.allclose(out.x[:3], (LO[:3] + HI[:3]) / 2)
-    assert np.allclose(np.diag(out.P)[:2], [0.2**2 / 12, 0.2**2 / 12])
+    assert out.x[0] == 0.2 and out.x[1] == 1.1  # moved to the nearest point of the hull
+    # x: max(0.1², 0.2²/12) + 0.4² (the error it was shown to have); y: max(0.1², 0.2²/12)
+    assert np.allclose(np.diag(out.P)[:2], [0.01 + 0.16, 0.01])
     # no filter yet, bounded domain: started from it; fault frame (no domain): untouched
     out, info = hook(0, None)
     assert out is not None and info["hybrid_reinit"] == 1
@@ -80,7 +81,7 @@ def test_constraint_leaves_the_filter_alone_after_a_gated_detection():
     assert hook(1, out, 0)[1]["hybrid_suspect"] == 1  # still within hold
     hook(3, out, 0)  # frame 3: a fault of the set estimator (no domain): restart
     out, info = hook(4, out, 0)
-    assert info["hybrid_suspect"] == 0 and info["hybrid_reinit"] == 1
+    assert info["hybrid_suspect"] == 0 and info["hybrid_reinit"] == 1 and out.x[0] == 0.2
 
 
 @pytest.fixture(scope="module")

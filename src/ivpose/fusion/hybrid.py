@@ -13,9 +13,11 @@ respects its bound):
   the nearer end, then is wrapped to ``[-π, π)``), covariance unchanged, and
   the filter continues from there (``hybrid_projected = 1``);
 * **outside by more** on some coordinate (the domain proves the filter
-  wrong), or not initialised yet while the domain is bounded: the filter is
-  *re-initialised* from the domain: state = hull centre, covariance = that of
-  the uniform law on the hull, ``diag(width² / 12)`` (``hybrid_reinit = 1``).
+  wrong): the filter is *re-initialised* at its projection into the hull,
+  each bounded variance widened to ``max(P_kk, width² / 12) + gap²``
+  (``hybrid_reinit = 1``); not initialised yet while the domain is bounded:
+  started at the hull centre with the covariance of the uniform law on the
+  hull, ``diag(width² / 12)``.
 
 Coordinates the domain does not bound, and frames where the set estimator
 reports a fault, leave the filter alone. So do *suspect* frames: when the
@@ -97,15 +99,28 @@ def _bounded(lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)))
 
 
-def _from_domain(camera, config: EKFConfig, lo: np.ndarray, hi: np.ndarray, old: EKF | None) -> EKF:
+def _from_domain(camera, config: EKFConfig, lo: np.ndarray, hi: np.ndarray) -> EKF:
     """A filter at the hull centre with the covariance of the uniform law on the hull."""
     x0 = 0.5 * (lo + hi)
     x0[3:] = wrap_angle(x0[3:])
-    var = np.maximum((hi - lo) ** 2 / 12.0, MIN_SIGMA**2)
-    P0 = np.diag(var)
-    if old is not None:  # keep the unbounded coordinates' own belief
-        P0 = np.diag(np.where(np.isfinite(var), var, np.diag(old.P)))
-    return EKF(camera, config, x0, P0)
+    return EKF(camera, config, x0, np.diag(np.maximum((hi - lo) ** 2 / 12.0, MIN_SIGMA**2)))
+
+
+def _reinit(ekf: EKF, lo: np.ndarray, hi: np.ndarray, gap: np.ndarray, proj: np.ndarray) -> EKF:
+    """Re-initialise a filter the domain proved wrong: at its projection, covariance widened.
+
+    The state moves to the nearest point of the hull (the smallest correction
+    the domain demands; a jump to the centre would carry the whole error of
+    a domain built on an undetected out-of-bound detection). Each bounded
+    coordinate's variance becomes ``max(P_kk, width^2 / 12) + gap^2`` (at least
+    the uniform law on the hull, plus the error the filter was shown to
+    have), correlations dropped, so that the next measurements re-estimate it.
+    """
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    width2 = np.where(bounded, (hi - lo) ** 2, 0.0)
+    var = np.diag(ekf.P).copy()
+    var[bounded] = np.maximum(var, width2 / 12.0)[bounded] + gap[bounded] ** 2
+    return EKF(ekf.camera, ekf.config, proj, np.diag(np.maximum(var, MIN_SIGMA**2)))
 
 
 class DomainConstraint:
@@ -147,14 +162,13 @@ class DomainConstraint:
             lo, hi = dom
             if ekf is None or not ekf.healthy:
                 if _bounded(lo, hi):
-                    ekf = _from_domain(self.camera, self.config, lo, hi, None)
+                    ekf = _from_domain(self.camera, self.config, lo, hi)
                     info["hybrid_reinit"] = 1
             else:
                 gap, proj = outside(ekf.x, lo, hi)
                 sd = np.sqrt(np.clip(np.diag(ekf.P), 0.0, None))
                 if np.any(gap > self.n_sigma * sd):
-                    ekf = _from_domain(self.camera, self.config, lo, hi, ekf)
-                    ekf.x = np.where(np.isfinite(lo) & np.isfinite(hi), ekf.x, proj)
+                    ekf = _reinit(ekf, lo, hi, gap, proj)
                     info["hybrid_reinit"] = 1
                 elif np.any(gap > 0.0):
                     ekf.x = proj
