@@ -295,7 +295,9 @@ def test_integrity_columns_in_table1_and_report(demo):
     text = (out / "report.md").read_text()
     assert "Table I (integrity)" in text and "±3σ box of its covariance" in text
     info = data["subpaving_t0"]
-    assert ("injected out-of-bound detection" in text) == bool(info["injected_faults"])
+    caption = "this frame has an injected out-of-bound detection"
+    assert (caption in text) == bool(info["injected_faults"])
+    assert ("every detection of this frame within its bound" in text) != bool(info["injected_faults"])
     ds = load_dataset(out / "dataset")
     frame0 = [f for f in ds.extras["injected_faults"] if f["frame"] == int(ds.frame_ids[0])]
     assert len(frame0) == len(info["injected_faults"])
