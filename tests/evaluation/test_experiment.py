@@ -297,7 +297,8 @@ def test_integrity_columns_in_table1_and_report(demo):
     info = data["subpaving_t0"]
     caption = "this frame has an injected out-of-bound detection"
     assert (caption in text) == bool(info["injected_faults"])
-    assert ("every detection of this frame within its bound" in text) != bool(info["injected_faults"])
+    clean = "every detection of this frame within its bound"
+    assert (clean in text) != bool(info["injected_faults"])
     ds = load_dataset(out / "dataset")
     frame0 = [f for f in ds.extras["injected_faults"] if f["frame"] == int(ds.frame_ids[0])]
     assert len(frame0) == len(info["injected_faults"])
