@@ -32,6 +32,15 @@ import yaml
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.flight import Dataset
+from ivpose.model.markers import (
+    CORNER_ID_FACTOR,
+    DICTIONARIES,
+    N_CORNERS,
+    Marker,
+    MarkerSet,
+    corner_id,
+    marker_axes,
+)
 from ivpose.model.measurements import latest_row
 
 FORMAT = "ivpose-dataset/1"
@@ -73,7 +82,7 @@ DATASET_FILES = (
     "groundtruth.csv",
 )
 
-_KNOWN_KEYS = ("format", "name", "camera", "landmarks", "bounds")
+_KNOWN_KEYS = ("format", "name", "camera", "landmarks", "bounds", "markers")
 
 
 class DatasetError(ValueError):
@@ -413,6 +422,84 @@ def _parse_bounds(section: Any) -> Bounds:
     return Bounds(**values)
 
 
+def _vector(item: Any, name: str, key: str) -> np.ndarray:
+    """A 3-vector ``item[name]`` of finite numbers."""
+    return _matrix(_get(item, name, key), f"{key}.{name}", (3,))
+
+
+def _dictionary(value: Any) -> str:
+    """A known ``cv2.aruco`` dictionary name (exact spelling)."""
+    name = str(value)
+    if name in DICTIONARIES:
+        return name
+    close = [k for k in DICTIONARIES if k.lower() == name.lower()]
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    raise _yaml_error(
+        "markers.dictionary",
+        f"unknown dictionary {value!r}: {hint}known are the cv2.aruco predefined "
+        f"dictionaries {', '.join(DICTIONARIES)}",
+    )
+
+
+def _parse_markers(section: Any, bounds: Bounds, point_ids: np.ndarray) -> MarkerSet:
+    """The ``markers`` extension: dictionary, side, geometry bound, unique ids, poses.
+
+    The corner landmark ids (``1000 * id + k``) may not clash with a point
+    landmark id, and ``bounds.landmark`` must cover ``geometry_bound``.
+    """
+    if not isinstance(section, dict):
+        raise _yaml_error("markers", "must be a mapping {dictionary, side, geometry_bound, items}")
+    dictionary = _dictionary(_get(section, "dictionary", "markers"))
+    side = _number(_get(section, "side", "markers"), "markers.side")
+    if not side > 0:
+        raise _yaml_error("markers.side", f"{side!r} must be positive (metres)")
+    key = "markers.geometry_bound"
+    geometry = _number(_get(section, "geometry_bound", "markers"), key, minimum=0)
+    if geometry > bounds.landmark:
+        raise _yaml_error(
+            key,
+            f"{geometry!r} is larger than bounds.landmark ({bounds.landmark!r}): the marker "
+            "corners are landmarks known to ± bounds.landmark, which must cover the marker "
+            f"geometry error: raise bounds.landmark to at least {geometry!r}",
+        )
+    items = _get(section, "items", "markers")
+    if not isinstance(items, list):
+        raise _yaml_error("markers.items", "must be a list of {id, centre, normal, up}")
+    n_ids = DICTIONARIES[dictionary]
+    points = {int(i): j for j, i in enumerate(point_ids.tolist())}
+    first: dict[int, int] = {}
+    markers = []
+    for j, item in enumerate(items):
+        key = f"markers.items[{j}]"
+        mid = _integer(_get(item, "id", key), f"{key}.id")
+        if not 0 <= mid < n_ids:
+            raise _yaml_error(
+                f"{key}.id", f"marker id {mid} is not in {dictionary} (ids 0..{n_ids - 1})"
+            )
+        if mid in first:
+            raise _yaml_error(
+                f"{key}.id", f"duplicate marker id {mid} (first at markers.items[{first[mid]}])"
+            )
+        first[mid] = j
+        for k in range(N_CORNERS):
+            if corner_id(mid, k) in points:
+                raise _yaml_error(
+                    f"{key}.id",
+                    f"the corner landmark ids of marker {mid} ({corner_id(mid, 0)}.."
+                    f"{corner_id(mid, N_CORNERS - 1)}) clash with landmark id "
+                    f"{corner_id(mid, k)} (landmarks[{points[corner_id(mid, k)]}]): point "
+                    f"landmark ids must avoid {CORNER_ID_FACTOR} * marker id + 0..3",
+                )
+        centre, normal, up = (_vector(item, c, key) for c in ("centre", "normal", "up"))
+        try:
+            marker_axes(normal, up)
+        except ValueError as exc:
+            which = "normal" if not np.any(normal) else "up"
+            raise _yaml_error(f"{key}.{which}", str(exc)) from None
+        markers.append(Marker(mid, centre, normal, up))
+    return MarkerSet(dictionary, side, geometry, tuple(markers))
+
+
 def _read_yaml(path: Path) -> dict:
     """Safe-load ``dataset.yaml`` into a mapping."""
     try:
@@ -497,7 +584,9 @@ def _detections(
         if int(fr[k]) not in index:
             raise table.error(k, f"frame {fr[k]} is not in frames.csv")
         if int(lid[k]) not in known:
-            raise table.error(k, f"unknown landmark id {lid[k]} (not in dataset.yaml landmarks)")
+            raise table.error(
+                k, f"unknown landmark id {lid[k]} (not in dataset.yaml landmarks or marker corners)"
+            )
         rows[index[int(fr[k])]].append(k)
     out = []
     for ks in rows:
@@ -570,6 +659,11 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     camera = _parse_camera(_get(doc, "camera", ""))
     landmark_ids, landmarks = _parse_landmarks(_get(doc, "landmarks", ""))
     bounds = _parse_bounds(_get(doc, "bounds", ""))
+    markers = None
+    if doc.get("markers") is not None:  # compatible extension: corners become landmarks
+        markers = _parse_markers(doc["markers"], bounds, landmark_ids)
+        landmark_ids = np.concatenate([landmark_ids, markers.corner_ids()])
+        landmarks = np.concatenate([landmarks, markers.corner_points()])
     frame_t, frame_ids, frame_text, frames = _frames(folder)
     detections = _detections(folder, frame_ids, landmark_ids, camera, bounds.pixel)
     attitude, att_table = _time_series(folder, "attitude.csv", ATTITUDE)
@@ -598,6 +692,7 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
         groundtruth=groundtruth,
         extras=extras,
         frame_t_text=frame_text,
+        markers=markers,
     )
 
 
@@ -650,8 +745,45 @@ def _series_text(header: Sequence[str], data: np.ndarray) -> str:
     return "\n".join([",".join(header), *body]) + "\n"
 
 
+def _point_landmarks(ds: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """The landmarks written to ``landmarks:`` (marker corners are derived on reading)."""
+    ids = np.asarray(ds.landmark_ids, np.int64)
+    points = np.asarray(ds.landmarks, float).reshape(-1, 3)
+    if ds.markers is None:
+        return ids, points
+    pairs = zip(ds.markers.corner_ids().tolist(), ds.markers.corner_points(), strict=True)
+    corners = dict(pairs)
+    keep = np.array([int(i) not in corners for i in ids], bool)
+    for i, p in zip(ids[~keep].tolist(), points[~keep], strict=True):
+        if not np.array_equal(p, corners[i]):
+            raise DatasetError(
+                f"dataset.yaml: landmark {i} is a corner of marker {i // CORNER_ID_FACTOR} but "
+                "its position differs from the one the markers section gives"
+            )
+    return ids[keep], points[keep]
+
+
+def _markers_doc(markers: MarkerSet) -> dict:
+    """The ``markers:`` section (floats as they were read: ``repr`` round trip)."""
+    return {
+        "dictionary": markers.dictionary,
+        "side": float(markers.side),
+        "geometry_bound": float(markers.geometry_bound),
+        "items": [
+            {
+                "id": int(m.id),
+                "centre": np.asarray(m.centre, float).tolist(),
+                "normal": np.asarray(m.normal, float).tolist(),
+                "up": np.asarray(m.up, float).tolist(),
+            }
+            for m in markers.markers
+        ],
+    }
+
+
 def _yaml_text(ds: Dataset) -> str:
     cam = ds.camera
+    point_ids, points = _point_landmarks(ds)
     doc = {
         "format": FORMAT,
         "name": ds.name,
@@ -667,10 +799,12 @@ def _yaml_text(ds: Dataset) -> str:
         },
         "landmarks": [
             {"id": int(i), "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
-            for i, p in zip(ds.landmark_ids, ds.landmarks, strict=True)
+            for i, p in zip(point_ids, points, strict=True)
         ],
         "bounds": {f.name: float(getattr(ds.bounds, f.name)) for f in fields(Bounds)},
     }
+    if ds.markers is not None:
+        doc["markers"] = _markers_doc(ds.markers)
     clash = set(ds.extras) & set(_KNOWN_KEYS)
     if clash:
         raise DatasetError(f"dataset.yaml: extras may not redefine spec keys {sorted(clash)}")

@@ -15,6 +15,7 @@ from ivpose.model.angles import wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.landmarks import Landmarks
+from ivpose.model.markers import MarkerSet
 from ivpose.model.measurements import latest_row
 
 
@@ -45,6 +46,10 @@ class Dataset:
         ``injected_faults``); written back unchanged.
     frame_t_text : list of str or None
         The ``t`` text of each ``frames.csv`` row (``None``: use ``repr``).
+    markers : MarkerSet or None
+        Fiducial markers (``markers:`` of ``dataset.yaml``). Their corners are
+        also in ``landmark_ids`` / ``landmarks``, after the point landmarks
+        (:mod:`ivpose.model.markers`).
     """
 
     name: str
@@ -61,6 +66,7 @@ class Dataset:
     groundtruth: np.ndarray | None
     extras: dict = field(default_factory=dict)
     frame_t_text: list[str] | None = None
+    markers: MarkerSet | None = None
     _truth_cache: tuple | None = field(default=None, init=False, repr=False)
 
     @property

@@ -16,7 +16,7 @@ The scene
 * One cube per landmark (side :data:`CUBE_SIZE`), on a thin stand down to
   the floor when it floats. The landmark is the centre of a white
   :data:`SQUARE_SIZE` square on one vertical face; that face looks
-  horizontally at the start position (:data:`FACING`, the paper's room
+  horizontally at the start position (:data:`ivpose.sim.simulate.FACING`, the paper's room
   layout). Cube faces are darker grey, shaded by the lamp.
 
 Rendering
@@ -73,6 +73,8 @@ from ivpose.model.camera import (
     pixels_to_normalized,
     undistort_normalized,
 )
+from ivpose.model.markers import Marker, MarkerSet, marker_axes
+from ivpose.sim.simulate import facing_normal
 
 #: Room box ``x0, x1, y0, y1, z0, z1`` (m): floor at z = 0.
 ROOM = (-3.0, 9.0, -7.0, 5.0, 0.0, 3.2)
@@ -82,8 +84,6 @@ SQUARE_SIZE = 0.20
 CUBE_SIZE = 0.26
 #: Width of the stands under floating cubes (m).
 STAND_SIZE = 0.025
-#: The squares look horizontally at this (x, y) point: the start position.
-FACING = (0.0, 0.0)
 #: Ceiling lamp position (m).
 LIGHT = np.array([0.5, -1.0, 3.0])
 #: Albedo of the squares, of the cubes (range) and of the stands.
@@ -99,6 +99,12 @@ SUPERSAMPLE = 2
 #: Dilation of ``cv2.fillConvexPoly`` anti-aliased fill, in canvas pixels (measured).
 AA_DILATION = 0.72
 NEAR = 0.02
+#: White margin around a marker's black border (m each side): the quiet zone detectors need.
+MARKER_MARGIN = 0.025
+#: Albedo of the black cells of a marker (printed black is not 0).
+MARKER_BLACK_ALBEDO = 0.05
+#: Texture resolutions of a marker (texels per module), chosen per frame by projected size.
+MARKER_TEXELS = (1, 2, 4, 8, 16, 32, 64)
 # ----------------------------------------------------------------------------
 # Scene
 # ----------------------------------------------------------------------------
@@ -122,8 +128,31 @@ class SceneObject:
     centre: np.ndarray  # cube centre (3,)
     faces: tuple[Polygon, ...]
     stand: tuple[Polygon, ...]
-    square: Polygon
+    square: Polygon  # the white square, or a marker's white quiet zone
     bottom: float  # z of the cube's bottom face
+    marker: MarkerFace | None = None
+
+
+@dataclass(frozen=True)
+class MarkerFace:
+    """A marker printed on a cube face: its id, its four world corners, its textures."""
+
+    id: int
+    corners: np.ndarray  # (4, 3) in cv2.aruco order: top left, top right, bottom right, bottom left
+    textures: tuple[np.ndarray, ...]  # 0/1 float32 images, MARKER_TEXELS texels per module
+    modules: int  # cells per side, black border included
+
+
+def _marker_textures(dictionary: str, marker_id: int) -> tuple[tuple[np.ndarray, ...], int]:
+    """The canonical marker image at each resolution of :data:`MARKER_TEXELS` (0 black, 1 white)."""
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    modules = int(d.markerSize) + 2  # one black border cell on each side
+    textures = tuple(
+        (cv2.aruco.generateImageMarker(d, int(marker_id), modules * k, borderBits=1) / 255.0)
+        .astype(np.float32)
+        for k in MARKER_TEXELS
+    )  # fmt: skip
+    return textures, modules
 
 
 def _box_faces(centre: np.ndarray, axes: np.ndarray, half: np.ndarray, albedo: float):
@@ -149,32 +178,56 @@ class Scene:
     Parameters
     ----------
     landmarks : ndarray (L, 3)
-        True square centres (world, m).
+        True square centres (world, m); with ``markers``, the true marker
+        corners (:meth:`of_markers`).
     seed : int
         Seeds the cube albedos and the room textures.
+    markers : MarkerSet, optional
+        True markers, one per cube, printed instead of the white squares.
     """
 
     landmarks: np.ndarray
     seed: int = 0
+    markers: MarkerSet | None = None
     objects: tuple[SceneObject, ...] = field(init=False)
     normals: np.ndarray = field(init=False)
+
+    @classmethod
+    def of_markers(cls, markers: MarkerSet, seed: int = 0) -> Scene:
+        """A scene of one cube per marker; its landmarks are the marker corners."""
+        return cls(markers.corner_points(), seed, markers)
+
+    def _placements(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, Marker | None]]:
+        """Per cube: face centre, outward normal, face "up" axis, and its marker if any."""
+        z_up = np.array([0.0, 0.0, 1.0])
+        if self.markers is None:
+            return [(p, facing_normal(p), z_up, None) for p in self.landmarks]
+        out = []
+        for m in self.markers.markers:
+            axes = marker_axes(m.normal, m.up)
+            out.append((np.asarray(m.centre, float), axes[2], axes[1], m))
+        return out
 
     def __post_init__(self) -> None:
         lm = np.asarray(self.landmarks, float).reshape(-1, 3)
         object.__setattr__(self, "landmarks", lm)
+        placements = self._placements()
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, 101]))
-        albedo = rng.uniform(*CUBE_ALBEDO, len(lm))
+        albedo = rng.uniform(*CUBE_ALBEDO, len(placements))
         objs, normals = [], []
-        z_up = np.array([0.0, 0.0, 1.0])
-        for k, p in enumerate(lm):
-            n = np.array([FACING[0] - p[0], FACING[1] - p[1], 0.0])
-            n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else np.array([-1.0, 0, 0])
+        for k, (p, n, z_up, marker) in enumerate(placements):
             e = np.cross(z_up, n)
             axes = np.array([n, e, z_up])
             h = CUBE_SIZE / 2.0
             centre = p - h * n
             faces = _box_faces(centre, axes, np.full(3, h), float(albedo[k]))
             q = SQUARE_SIZE / 2.0
+            face = None
+            if marker is not None:
+                q = self.markers.side / 2.0 + MARKER_MARGIN
+                textures, modules = _marker_textures(self.markers.dictionary, marker.id)
+                printed = marker.corners(self.markers.side) + 2e-4 * n  # on the quiet zone
+                face = MarkerFace(marker.id, printed, textures, modules)
             sq = p + 1e-4 * n  # a tenth of a millimetre proud of the face
             corners = np.array(
                 [sq - q * e - q * z_up, sq + q * e - q * z_up, sq + q * e + q * z_up]
@@ -187,13 +240,15 @@ class Scene:
                 sc = np.array([centre[0], centre[1], bottom / 2.0])
                 half = np.array([STAND_SIZE / 2, STAND_SIZE / 2, bottom / 2.0])
                 stand = _box_faces(sc, axes, half, STAND_ALBEDO)
-            objs.append(SceneObject(k, centre, faces, stand, square, bottom))
+            objs.append(SceneObject(k, centre, faces, stand, square, bottom, face))
             normals.append(n)
         object.__setattr__(self, "objects", tuple(objs))
         object.__setattr__(self, "normals", np.array(normals).reshape(-1, 3))
 
     def square_corners(self) -> np.ndarray:
-        """``(L, 4, 3)`` corners of each square, in cyclic order."""
+        """``(n, 4, 3)`` corners of each cube's square (or marker), in cyclic order."""
+        if self.markers is not None:
+            return np.array([o.marker.corners for o in self.objects]).reshape(-1, 4, 3)
         return np.array([o.square.vertices for o in self.objects]).reshape(-1, 4, 3)
 
 
@@ -468,6 +523,39 @@ def _line_kernel(vec: np.ndarray) -> np.ndarray:
     return k / k.sum()
 
 
+def _paint_marker(canvas: np.ndarray, px: np.ndarray, white: float, face: MarkerFace) -> None:
+    """Paint a marker's texture into the super-sampled canvas through its homography.
+
+    The texture level is the largest at most as fine as the projected cells
+    (magnified 1-2x, so bilinear sampling does not alias); texel centres
+    are at integers, so the texture spans ``[-0.5, n - 0.5]`` and its edges
+    map exactly onto the projected corners. Coverage is a warped mask of
+    ones (0 outside), so the outer edge is anti-aliased like the fill.
+    """
+    edge = max(float(np.linalg.norm(px[(k + 1) % 4] - px[k])) for k in range(4))
+    per_module = edge / face.modules
+    level = max([j for j, k in enumerate(MARKER_TEXELS) if k <= per_module], default=0)
+    tex = face.textures[level]
+    n = tex.shape[0]
+    src = np.array([[-0.5, -0.5], [n - 0.5, -0.5], [n - 0.5, n - 0.5], [-0.5, n - 0.5]])
+    h, w = canvas.shape
+    x0, y0 = (max(int(math.floor(px[:, k].min())) - 2, 0) for k in (0, 1))
+    x1 = min(int(math.ceil(px[:, 0].max())) + 3, w)
+    y1 = min(int(math.ceil(px[:, 1].max())) + 3, h)
+    if x1 <= x0 or y1 <= y0:
+        return
+    H = cv2.getPerspectiveTransform(src.astype(np.float32), (px - [x0, y0]).astype(np.float32))
+    size = (x1 - x0, y1 - y0)
+    value = cv2.warpPerspective(tex, H, size, flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    alpha = cv2.warpPerspective(np.ones_like(tex), H, size, flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)  # fmt: skip
+    black = white * MARKER_BLACK_ALBEDO / SQUARE_ALBEDO
+    grey = black + (white - black) * value
+    roi = canvas[y0:y1, x0:x1].astype(np.float32)
+    canvas[y0:y1, x0:x1] = np.clip(np.round(roi + alpha * (grey - roi)), 0, 255).astype(np.uint8)
+
+
 class Renderer:
     """Renders the scene seen by ``camera`` from a pose.
 
@@ -548,7 +636,11 @@ class Renderer:
         return np.column_stack([s * (u + 0.5) - 0.5, s * (v + 0.5) - 0.5])
 
     def _polygon_jobs(self, pose: np.ndarray, R_wc: np.ndarray, c_w: np.ndarray):
-        """Back to front list of ``(canvas polygon, grey level)``."""
+        """Back to front list of ``(canvas polygon, grey level, marker face or None)``.
+
+        A marker job's polygon is its four printed corners on the canvas and
+        its grey level the white level (the black level is derived).
+        """
         jobs = []
         order = sorted(self.scene.objects, key=lambda o: -float(np.linalg.norm(o.centre - c_w)))
         for obj in order:
@@ -569,7 +661,11 @@ class Renderer:
                 px = self._canvas_px(p_c)
                 if poly.is_square:
                     px = _shrink(px, AA_DILATION)
-                jobs.append((px, grey))
+                jobs.append((px, grey, None))
+                if poly.is_square and obj.marker is not None:
+                    m_c = (obj.marker.corners - c_w) @ R_wc
+                    if np.all(m_c[:, 2] >= NEAR):  # else only its quiet zone (clipped) is drawn
+                        jobs.append((self._canvas_px(m_c), grey, obj.marker))
         return jobs
 
     def exposure_gain(self, t: float, rng: np.random.Generator) -> float:
@@ -626,7 +722,10 @@ class Renderer:
             interpolation=cv2.INTER_LINEAR,
         )
         # 2. polygons, back to front
-        for px, grey in self._polygon_jobs(pose, R_wc, c_w):
+        for px, grey, marker in self._polygon_jobs(pose, R_wc, c_w):
+            if marker is not None:
+                _paint_marker(canvas, px, grey, marker)
+                continue
             pts = np.round(px * 16.0).astype(np.int64)
             if np.abs(pts).max() >= 2**30:
                 pts = np.clip(pts, -(2**30), 2**30)
@@ -664,18 +763,21 @@ class Renderer:
         return image, self.truth(pose, gain, blur_px)
 
     def truth(self, pose: np.ndarray, gain: float = 1.0, blur_px: float = 0.0) -> FrameTruth:
-        """True pixels and visibility of the squares from ``pose``."""
+        """True pixels and visibility of the squares (or marker corners) from ``pose``."""
         cam = self.camera
         uv = cam.project(pose, self.scene.landmarks)
         corners = self.scene.square_corners()
-        L = len(self.scene.landmarks)
+        L = len(corners)
         c_pix = cam.project(pose, corners.reshape(-1, 3))
         in_img = cam.in_image(c_pix, margin=1.0).reshape(L, 4).all(axis=1)
         p_c = cam.world_to_camera(pose, corners.reshape(-1, 3)).reshape(L, 4, 3)
         front = (p_c[:, :, 2] > NEAR).all(axis=1)
         _, c_w = self._camera_world(pose)
-        facing = np.einsum("ij,ij->i", self.scene.normals, c_w - self.scene.landmarks) > 0
-        return FrameTruth(pose.copy(), uv, in_img & front & facing, gain, blur_px)
+        facing = np.einsum("ij,ij->i", self.scene.normals, c_w - corners.mean(axis=1)) > 0
+        visible = in_img & front & facing
+        if self.scene.markers is not None:  # one flag per corner landmark
+            visible = np.repeat(visible, 4)
+        return FrameTruth(pose.copy(), uv, visible, gain, blur_px)
 
 
 # ----------------------------------------------------------------------------
@@ -694,6 +796,23 @@ def true_landmarks(ds) -> np.ndarray:
         if all(int(i) in by_id for i in ds.landmark_ids):
             return np.array([by_id[int(i)] for i in ds.landmark_ids], float)
     return np.asarray(ds.landmarks, float).copy()
+
+
+def true_marker_set(ds) -> MarkerSet | None:
+    """True markers of a simulated dataset (``simulation.true_markers``), else ``ds.markers``."""
+    if ds.markers is None:
+        return None
+    sim = ds.extras.get("simulation") if isinstance(ds.extras, dict) else None
+    items = sim.get("true_markers") if isinstance(sim, dict) else None
+    if not items:
+        return ds.markers
+    true = tuple(
+        Marker(int(d["id"]), np.array(d["centre"], float), np.array(d["normal"], float),
+               np.array(d["up"], float))
+        for d in items
+    )  # fmt: skip
+    m = ds.markers
+    return MarkerSet(m.dictionary, m.side, m.geometry_bound, true)
 
 
 def write_flight_images(
@@ -725,7 +844,9 @@ def write_flight_images(
     if ds.groundtruth is None:
         raise ValueError("rendering needs ground truth (groundtruth.csv) at every frame time")
     folder = Path(folder)
-    renderer = Renderer(ds.camera, Scene(true_landmarks(ds), seed=seed), config, seed=seed)
+    markers = true_marker_set(ds)
+    scene = Scene(true_landmarks(ds), seed) if markers is None else Scene.of_markers(markers, seed)
+    renderer = Renderer(ds.camera, scene, config, seed=seed)
     t0, t1 = float(ds.groundtruth[0, 0]), float(ds.groundtruth[-1, 0])
 
     def pose_at(t: float) -> np.ndarray:

@@ -23,6 +23,7 @@ from ivpose.model.angles import wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import R_FORWARD, Camera, euler_zyx_to_matrix
 from ivpose.model.flight import Dataset
+from ivpose.model.markers import Marker, MarkerSet, marker_axes
 
 G = 9.81
 #: Length of the paper flight (s) and its number of image frames.
@@ -35,6 +36,12 @@ TRACKING_SIGMA = 1.5
 #: A landmark is detected only this many pixels inside the image border.
 IMAGE_MARGIN = 10.0
 ALTITUDE_BOUNDS = (0.001, 0.01, 0.05, 0.1)
+#: Landmark faces (squares or markers) look horizontally at this (x, y) point: the start.
+FACING = (0.0, 0.0)
+#: ``--markers`` kinds and their ``cv2.aruco`` dictionaries.
+MARKER_KINDS = {"aruco": "DICT_4X4_50", "apriltag": "DICT_APRILTAG_36h11"}
+#: Side of the simulated markers (m, outer edge of the black border), as the squares.
+MARKER_SIDE = 0.20
 
 _SENSOR_MS = 10  # 100 Hz sensors
 _DEG = np.pi / 180.0
@@ -476,7 +483,7 @@ def _pixel_errors(rng, sc: Scenario, bounds: Bounds, idx, uvs, bursts) -> list[n
     return errors
 
 
-def _faults(ds_frames: np.ndarray, t_frames, idx, errors, bounds, bursts) -> list[dict]:
+def _faults(ds_frames: np.ndarray, t_frames, idx, errors, bounds, bursts, ids) -> list[dict]:
     """Every out-of-bound detection: frame, landmark id, time, error."""
     burst_of = {(i, b.landmark): n for n, b in enumerate(bursts) for i in b.frames}
     out = []
@@ -485,7 +492,7 @@ def _faults(ds_frames: np.ndarray, t_frames, idx, errors, bounds, bursts) -> lis
             size = max(abs(du), abs(dv))
             if size <= bounds.pixel:
                 continue
-            lid = int(lm_index) + 1
+            lid = int(ids[lm_index])
             out.append({
                 "frame": int(ds_frames[i]), "landmark_id": lid, "t": float(t_frames[i]),
                 "du": float(du), "dv": float(dv), "error": float(size),
@@ -516,7 +523,7 @@ def _sensor_rows(rng, fine: FlightState, clock: _Clock, bounds: Bounds):
     return np.column_stack([t, att]), np.column_stack([t, alt]), truth
 
 
-def _metadata(name, sc, seed, dur, lm, bursts, t_frames) -> dict:
+def _metadata(name, sc, seed, dur, lm, bursts, t_frames, ids) -> dict:
     """The ``simulation:`` extension block of dataset.yaml."""
     return {
         "generator": "ivpose.sim.simulate",
@@ -535,13 +542,13 @@ def _metadata(name, sc, seed, dur, lm, bursts, t_frames) -> dict:
             ),
         },
         "true_landmarks": [
-            {"id": i + 1, "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
-            for i, p in enumerate(lm)
+            {"id": int(i), "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+            for i, p in zip(ids, lm, strict=True)
         ],
         "bursts": [
             {
                 "t": float(t_frames[b.frames[0]]),
-                "landmark_id": b.landmark + 1,
+                "landmark_id": int(ids[b.landmark]),
                 "frames": len(b.frames),
             }
             for b in bursts
@@ -550,11 +557,70 @@ def _metadata(name, sc, seed, dur, lm, bursts, t_frames) -> dict:
     }
 
 
+def facing_normal(p: np.ndarray) -> np.ndarray:
+    """Horizontal unit normal of a landmark face at ``p`` that looks at :data:`FACING`."""
+    n = np.array([FACING[0] - p[0], FACING[1] - p[1], 0.0])
+    length = float(np.linalg.norm(n))
+    return n / length if length > 1e-9 else np.array([-1.0, 0.0, 0.0])
+
+
+def true_markers(points: np.ndarray) -> tuple[Marker, ...]:
+    """Marker ``k + 1`` centred on scenario landmark ``k``, upright, facing :data:`FACING`."""
+    z_up = np.array([0.0, 0.0, 1.0])
+    return tuple(Marker(k + 1, np.array(p, float), facing_normal(p), z_up) for k, p in
+                 enumerate(points))  # fmt: skip
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix of ``angle`` about the unit ``axis`` (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def _measured_markers(rng, markers: tuple[Marker, ...], side: float, bound: float):
+    """Nominal markers whose corners lie within ``NOISE_FRACTION * bound`` of the true ones.
+
+    Centre error uniform in ``± 0.5 bound`` per coordinate and a rotation about
+    a random axis whose corner displacement is at most ``0.3 bound``: each
+    corner coordinate moves by less than ``0.8 bound`` (checked).
+    """
+    out = []
+    radius = side / np.sqrt(2.0)
+    for m in markers:
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        rot = _rotation(axis, rng.uniform(0.0, 0.3 * bound / radius))
+        centre = m.centre + _uniform(rng, 0.5 * bound, 3)
+        nominal = Marker(m.id, centre, rot @ m.normal, rot @ m.up)
+        if np.abs(nominal.corners(side) - m.corners(side)).max() > NOISE_FRACTION * bound:
+            raise RuntimeError("simulated marker geometry error exceeds its bound")
+        out.append(nominal)
+    return tuple(out)
+
+
+def _marker_masks(sc: Scenario, frame_pose, idx, uvs, markers: tuple[Marker, ...]):
+    """Keep a marker's corners only when all four are seen and its face is turned to the camera."""
+    out_idx, out_uv = [], []
+    centres = np.array([m.centre for m in markers]).reshape(-1, 3)
+    normals = np.array([marker_axes(m.normal, m.up)[2] for m in markers]).reshape(-1, 3)
+    for pose, sel, uv in zip(frame_pose, idx, uvs, strict=True):
+        cam_w = euler_zyx_to_matrix(*pose[3:]) @ sc.camera.t_rc + pose[:3]
+        facing = np.einsum("ij,ij->i", normals, cam_w - centres) > 0.0
+        seen = np.zeros(4 * len(markers), bool)
+        seen[sel] = True
+        whole = seen.reshape(-1, 4).all(axis=1) & facing
+        keep = whole[sel // 4]
+        out_idx.append(sel[keep])
+        out_uv.append(uv[keep])
+    return out_idx, out_uv
+
+
 def simulate_with_truth(
     scenario: str,
     seed: int = 0,
     altitude_bound: float | None = None,
     duration: float | None = None,
+    markers: str | None = None,
 ) -> tuple[Dataset, SimTruth]:
     """Simulate a scenario; return the dataset and the truth behind it.
 
@@ -569,15 +635,33 @@ def simulate_with_truth(
         0.01, 0.05 and 0.1).
     duration : float, optional
         Keep only the first ``duration`` seconds of the 77 s flight.
+    markers : str, optional
+        ``"aruco"`` or ``"apriltag"`` (:data:`MARKER_KINDS`): the scenario's
+        landmarks become fiducial markers (ids 1..L, centred on them, facing
+        the start, side :data:`MARKER_SIDE`, geometry bound
+        ``bounds.landmark``) and the landmarks are their corners.
     """
     sc, bounds, dur = _check_args(scenario, altitude_bound, duration)
+    if markers is not None and markers not in MARKER_KINDS:
+        raise ValueError(f"unknown marker kind {markers!r} (choose from {', '.join(MARKER_KINDS)})")
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(7)]
     clock = _Clock.make(dur)
     fine = flight_state(np.arange(clock.end + 1) / 1000.0, sc.flight)
     t_frames = clock.frames / 1000.0
     frame_pose = fine.pose[clock.frames]
     lm = np.array(sc.landmarks, float)
+    ids = np.arange(1, len(lm) + 1, dtype=np.int64)
+    marker_set = None
+    if markers is not None:
+        truth_markers = true_markers(lm)
+        true_set = MarkerSet(MARKER_KINDS[markers], MARKER_SIDE, bounds.landmark, truth_markers)
+        lm, ids = true_set.corner_points(), true_set.corner_ids()
+        rng_markers = np.random.default_rng(np.random.SeedSequence([seed, 505]))
+        nominal = _measured_markers(rng_markers, truth_markers, MARKER_SIDE, bounds.landmark)
+        marker_set = MarkerSet(true_set.dictionary, MARKER_SIDE, bounds.landmark, nominal)
     idx, uv_true = _detect(rngs[0], sc, frame_pose, lm)
+    if marker_set is not None:
+        idx, uv_true = _marker_masks(sc, frame_pose, idx, uv_true, truth_markers)
     bursts = _plan_bursts(rngs[1], sc, dur, t_frames, idx)
     errors = _pixel_errors(rngs[2], sc, bounds, idx, uv_true, bursts)
     attitude, altitude, truth = _sensor_rows(rngs[3], fine, clock, bounds)
@@ -585,24 +669,32 @@ def simulate_with_truth(
     lm_meas = lm + _uniform(rngs[5], NOISE_FRACTION * bounds.landmark, lm.shape)
     frame_ids = np.arange(len(t_frames), dtype=np.int64)
     extras = {
-        "simulation": _metadata(scenario, sc, seed, dur, lm, bursts, t_frames),
-        "injected_faults": _faults(frame_ids, t_frames, idx, errors, bounds, bursts),
+        "simulation": _metadata(scenario, sc, seed, dur, lm, bursts, t_frames, ids),
+        "injected_faults": _faults(frame_ids, t_frames, idx, errors, bounds, bursts, ids),
     }
+    if marker_set is not None:
+        lm_meas = marker_set.corner_points()
+        extras["simulation"]["true_markers"] = [
+            {"id": m.id, "centre": m.centre.tolist(), "normal": m.normal.tolist(),
+             "up": m.up.tolist()}
+            for m in truth_markers
+        ]  # fmt: skip
     ds = Dataset(
         name=f"sim-{scenario}-seed{seed}",
         camera=sc.camera,
-        landmark_ids=np.arange(1, len(lm) + 1, dtype=np.int64),
+        landmark_ids=ids,
         landmarks=lm_meas,
         bounds=bounds,
         frame_t=t_frames,
         frame_ids=frame_ids,
-        detections=[(sel + 1, u + e) for sel, u, e in zip(idx, uv_true, errors, strict=True)],
+        detections=[(ids[sel], u + e) for sel, u, e in zip(idx, uv_true, errors, strict=True)],
         attitude=attitude,
         altitude=altitude,
         velocity=velocity,
         groundtruth=truth,
         extras=extras,
         frame_t_text=[f"{ms // 1000}.{ms % 1000:03d}" for ms in clock.frames.tolist()],
+        markers=marker_set,
     )
     return ds, SimTruth(fine, lm, frame_pose, uv_true, errors)
 
@@ -612,6 +704,7 @@ def simulate(
     seed: int = 0,
     altitude_bound: float | None = None,
     duration: float | None = None,
+    markers: str | None = None,
 ) -> Dataset:
     """Simulate a scenario of :data:`SCENARIOS` (see :func:`simulate_with_truth`)."""
-    return simulate_with_truth(scenario, seed, altitude_bound, duration)[0]
+    return simulate_with_truth(scenario, seed, altitude_bound, duration, markers)[0]
