@@ -21,6 +21,12 @@ def simulate_command(
     images: bool = typer.Option(
         False, "--images", help="Also render the camera frames into OUT/images (PNG + index.csv)."
     ),
+    markers: str | None = typer.Option(
+        None,
+        "--markers",
+        help="aruco or apriltag: fiducial markers (DICT_4X4_50, DICT_APRILTAG_36h11) instead of "
+        "white squares; the landmarks are their corners.",
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("dataset folder")),
 ) -> None:
     """Simulate a flight and write it as a dataset folder."""
@@ -32,15 +38,21 @@ def simulate_command(
 
     try:
         check_output_folder(out, DATASET_FOLDER, force=force)
-        ds = simulate(scenario, seed=seed, altitude_bound=altitude_bound, duration=duration)
+        ds = simulate(
+            scenario, seed=seed, altitude_bound=altitude_bound, duration=duration, markers=markers
+        )
         write_dataset(ds, out)
     except ValueError as exc:  # DatasetError is a ValueError
         fail(exc)
     n_det = sum(len(ids) for ids, _ in ds.detections)
     faults = ds.extras.get("injected_faults", [])
+    marker_text = ""
+    if ds.markers is not None:
+        marker_text = f" (corners of {len(ds.markers.markers)} {ds.markers.dictionary} markers)"
     Console().print(
         f"wrote {out}: scenario {scenario} (seed {seed}), {ds.n_frames} frames over "
-        f"{ds.frame_t[-1]:.1f} s, {len(ds.landmark_ids)} landmarks, {n_det} detections, "
+        f"{ds.frame_t[-1]:.1f} s, {len(ds.landmark_ids)} landmarks{marker_text}, "
+        f"{n_det} detections, "
         f"{len(ds.velocity)} velocity rows, {len(faults)} injected out-of-bound detections",
         markup=False,
         highlight=False,

@@ -6,6 +6,9 @@ import typer
 
 from ivpose.cli.app import app, fail
 
+#: Rejected markers listed one by one in the summary (the rest are counted).
+MAX_REPORTED = 10
+
 
 @app.command("track")
 def track_command(
@@ -19,19 +22,27 @@ def track_command(
     skip_bad_images: bool = typer.Option(
         False, "--skip-bad-images", help="A missing/corrupt image gives no detection (counted)."
     ),
+    detector: str = typer.Option(
+        "squares",
+        "--detector",
+        help="squares (white squares, guaranteed association) or aruco (the dataset's fiducial "
+        "markers, dictionary from dataset.yaml, checked against the domain).",
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --fig file."),
 ) -> None:
-    """Detect the squares in the frames, associate them, write DIR/detections.csv."""
+    """Detect the squares (or markers) in the frames, associate them, write DIR/detections.csv."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ivpose.evaluation.tracking import detection_errors, error_quantiles, fig_detector_error
     from ivpose.io.dataset import load_dataset
     from ivpose.io.output import check_output_file
-    from ivpose.vision.track import track
+    from ivpose.vision.track import DETECTORS, track
 
     console = Console()
+    if detector not in DETECTORS:
+        fail(ValueError(f"--detector {detector!r}: choose from {', '.join(DETECTORS)}"))
     try:
         if fig is not None:
             check_output_file(fig, force=force, inputs=[dataset], option="--fig")
@@ -49,7 +60,7 @@ def track_command(
         try:
             result = track(
                 frames, dataset, skip_bad_images=skip_bad_images,
-                on_frame=lambda rec: bar.advance(task),
+                on_frame=lambda rec: bar.advance(task), kind=detector,
             )  # fmt: skip
         except ValueError as exc:  # DatasetError, ImageError
             fail(exc)
@@ -60,6 +71,22 @@ def track_command(
         f"{s['assigned']} assigned, {s['ambiguous']} ambiguous and {s['outside']} outside every "
         f"box (dropped), {s['faults']} faults, {s['bad_images']} bad images",
         f"association: {methods}; {s['solver_calls']} consistency checks",
+    ]
+    if detector == "aruco":
+        lines = [
+            f"wrote {dataset}/detections.csv: {s['frames']} frames, {s['markers']} markers found, "
+            f"{s['corners']} corners used; not used: {s['unknown_markers']} unknown ids, "
+            f"{s['duplicate_markers']} duplicate ids, {s['faulty_markers']} refused by the "
+            f"domain check; {s['faults']} faults, {s['bad_images']} bad images",
+        ]
+        lines += [
+            f"  frame {r['frame']} (t={r['t']:.3f}): marker {r['marker_id']} {r['reason']}: "
+            f"{r['detail']}"
+            for r in result.rejections[:MAX_REPORTED]
+        ]
+        if len(result.rejections) > MAX_REPORTED:
+            lines.append(f"  ... {len(result.rejections) - MAX_REPORTED} more")
+    lines += [
         f"per frame: read {1e3 * s['time_read_per_frame']:.1f} ms, "
         f"detect {1e3 * s['time_detect_per_frame']:.1f} ms, associate "
         f"{1e3 * s['time_associate_per_frame']:.1f} ms, estimator "

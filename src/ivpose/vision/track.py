@@ -19,6 +19,11 @@ the tracker, frame by frame (:func:`track_frames`):
 4. hand the assigned detections to the estimator's image update (which
    reuses the propagated domain, so nothing is integrated twice).
 
+With ``kind="aruco"`` (``ivpose track --detector aruco``) step 1 finds the
+dataset's fiducial markers with ``cv2.aruco`` and step 3 is the guaranteed
+check of each identified marker against the same box
+(:func:`ivpose.vision.markers.check_markers`): no association is needed.
+
 ``ivpose run DIR`` afterwards recomputes the domains from the written
 detections (its own predict epochs and all).
 """
@@ -35,12 +40,23 @@ from pathlib import Path
 import numpy as np
 
 from ivpose.estimation.estimator import Estimator, EstimatorConfig, FlightFeed
-from ivpose.io.dataset import load_dataset, write_detections
+from ivpose.io.dataset import DatasetError, load_dataset, write_detections
 from ivpose.io.images import INDEX_NAME, FrameImage, ImageError, load_image, read_index
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
 from ivpose.model.measurements import Detections
+from ivpose.vision.markers import (
+    MarkerCheck,
+    MarkerConfig,
+    MarkerDetections,
+    check_markers,
+    detect_markers,
+    marker_detector,
+)
 from ivpose.vision.squares import AssociationConfig, DetectorConfig, associate, detect_squares
+
+#: ``kind`` of :func:`track_frames`: the white squares, or the dataset's fiducial markers.
+DETECTORS = ("squares", "aruco")
 
 # ----------------------------------------------------------------------------
 # Frames folder
@@ -71,6 +87,10 @@ class FrameRecord:
     time_detect: float = 0.0
     time_associate: float = 0.0
     time_update: float = 0.0
+    n_markers: int = 0
+    n_unknown: int = 0
+    n_duplicate: int = 0
+    n_faulty: int = 0
 
 
 @dataclass
@@ -85,13 +105,18 @@ class TrackResult:
     epochs : list of Epoch
         The estimator's image epochs computed on the way.
     squares : list of ndarray
-        Per frame, every detected square centre ``(k, 2)`` (assigned or not).
+        Per frame, every detected square centre ``(k, 2)`` (assigned or not);
+        with markers, every detected marker corner.
+    rejections : list of dict
+        Markers found but not used: ``frame``, ``t``, ``marker_id``,
+        ``reason`` (``unknown``, ``duplicate``, ``domain``), ``detail``.
     """
 
     dataset: Dataset
     records: list[FrameRecord]
     epochs: list[Epoch]
     squares: list[np.ndarray] = field(default_factory=list)
+    rejections: list[dict] = field(default_factory=list)
 
     def summary(self) -> dict:
         """Counts and per-frame times (mean, seconds) of the run."""
@@ -114,6 +139,11 @@ class TrackResult:
             "outside": sum(x.n_outside for x in r),
             "ambiguous": sum(x.n_ambiguous for x in r),
             "frames_with_ambiguous": sum(x.n_ambiguous > 0 for x in r),
+            "markers": sum(x.n_markers for x in r),
+            "corners": sum(x.n_assigned for x in r if x.method == "markers"),
+            "unknown_markers": sum(x.n_unknown for x in r),
+            "duplicate_markers": sum(x.n_duplicate for x in r),
+            "faulty_markers": sum(x.n_faulty for x in r),
             "methods": methods,
             "solver_calls": sum(x.n_solves for x in r),
             "faults": sum(x.status == "fault" for x in r),
@@ -156,9 +186,11 @@ def track_frames(
     association: AssociationConfig | None = None,
     estimator: EstimatorConfig | None = None,
     on_frame: Callable[[FrameRecord], None] | None = None,
-    detect: Callable[[np.ndarray], np.ndarray] | None = None,
+    detect: Callable[[np.ndarray], np.ndarray | MarkerDetections] | None = None,
+    kind: str = "squares",
+    markers: MarkerConfig | None = None,
 ) -> TrackResult:
-    """Detection, association and estimation, frame by frame.
+    """Detection, association (or marker check) and estimation, frame by frame.
 
     Parameters
     ----------
@@ -173,13 +205,34 @@ def track_frames(
     detect : callable, optional
         ``detect(image) -> (k, 2)`` detections, in place of
         :func:`~ivpose.vision.squares.detect_squares` (e.g. to feed synthetic
-        detections through the association).
+        detections through the association); with ``kind="aruco"``,
+        ``detect(image) -> MarkerDetections``.
+    kind : str
+        ``"squares"`` or ``"aruco"`` (:data:`DETECTORS`): the dataset's
+        markers (its ``markers:`` section gives the dictionary), checked
+        against the domain by :func:`~ivpose.vision.markers.check_markers`.
+    markers : MarkerConfig, optional
+        Marker detector and check settings.
 
     Returns
     -------
     TrackResult
     """
-    if detect is None:
+    if kind not in DETECTORS:
+        raise ValueError(f"unknown detector {kind!r} (choose from {', '.join(DETECTORS)})")
+    use_markers = kind == "aruco"
+    if use_markers and ds.markers is None:
+        raise DatasetError(
+            "dataset.yaml: no 'markers' section: the aruco detector needs the dataset's markers "
+            "(dictionary, ids, poses; docs/dataset-format.md)"
+        )
+    if detect is None and use_markers:
+        aruco = marker_detector(ds.markers.dictionary, markers)
+
+        def detect(image: np.ndarray) -> MarkerDetections:
+            return detect_markers(image, aruco)
+
+    elif detect is None:
 
         def detect(image: np.ndarray) -> np.ndarray:
             return detect_squares(image, ds.camera, detector).centres
@@ -187,23 +240,39 @@ def track_frames(
     work = dataclasses.replace(ds, detections=[])
     est = Estimator.for_flight(ds, estimator or EstimatorConfig(predict_rate=0.0))
     feed = FlightFeed(ds, est)
-    records, epochs, squares = [], [], []
+    records, epochs, squares, rejections = [], [], [], []
+    no_markers = MarkerDetections(np.zeros(0, np.int64), np.zeros((0, 4, 2)))
     for i in range(ds.n_frames):
         t = float(ds.frame_t[i])
         feed.until(t)
         t0 = time.perf_counter()
         image = images(i)
         t1 = time.perf_counter()
-        uv = np.zeros((0, 2)) if image is None else np.asarray(detect(image), float).reshape(-1, 2)
+        if use_markers:
+            found = no_markers if image is None else detect(image)
+            uv = found.corners.reshape(-1, 2)
+        else:
+            uv = np.zeros((0, 2)) if image is None else np.asarray(detect(image), float)
+            uv = uv.reshape(-1, 2)
         t2 = time.perf_counter()
         lo, hi, from_prior = est.domain(t)
         if np.any(lo > hi):  # prediction and prior disagree: the update will be a fault
             lo, hi = est.prior(t)
             from_prior = True
-        assoc = associate(ds.camera, ds.landmarks, ds.bounds, uv, lo, hi, association)
-        order = np.argsort(assoc.landmarks, kind="stable")
-        ids = ds.landmark_ids[assoc.landmarks[order]].astype(np.int64)
-        dets = Detections(ids, uv[assoc.index[order]].reshape(-1, 2))
+        check: MarkerCheck | None = None
+        if use_markers:
+            check = check_markers(
+                ds.camera, est.landmarks, ds.markers, ds.bounds, found, lo, hi, markers
+            )
+            order = np.argsort(check.ids, kind="stable")
+            ids, dets = check.ids[order], Detections(check.ids[order], check.uv[order])
+            fid = int(ds.frame_ids[i])
+            rejections.extend({"frame": fid, "t": t, **r} for r in check.rejections)
+        else:
+            assoc = associate(ds.camera, ds.landmarks, ds.bounds, uv, lo, hi, association)
+            order = np.argsort(assoc.landmarks, kind="stable")
+            ids = ds.landmark_ids[assoc.landmarks[order]].astype(np.int64)
+            dets = Detections(ids, uv[assoc.index[order]].reshape(-1, 2))
         work.detections.append((ids, dets.uv.copy()))
         t3 = time.perf_counter()
         epoch = est.update(t, dets, int(ds.frame_ids[i]))
@@ -213,12 +282,12 @@ def track_frames(
         rec = FrameRecord(
             frame=int(ds.frame_ids[i]),
             t=t,
-            n_squares=len(uv),
+            n_squares=0 if use_markers else len(uv),
             n_assigned=len(ids),
-            n_outside=assoc.n_outside,
-            n_ambiguous=assoc.n_ambiguous,
-            method=assoc.method,
-            n_solves=assoc.n_solves,
+            n_outside=0 if use_markers else assoc.n_outside,
+            n_ambiguous=0 if use_markers else assoc.n_ambiguous,
+            method="markers" if use_markers else assoc.method,
+            n_solves=0 if use_markers else assoc.n_solves,
             status=epoch.status,
             from_prior=from_prior,
             bad_image=image is None,
@@ -227,10 +296,13 @@ def track_frames(
             time_associate=t3 - t2,
             time_update=t4 - t3,
         )
+        if check is not None:
+            rec.n_markers, rec.n_unknown = check.n_markers, check.n_unknown
+            rec.n_duplicate, rec.n_faulty = check.n_duplicate, check.n_faulty
         records.append(rec)
         if on_frame is not None:
             on_frame(rec)
-    return TrackResult(work, records, epochs, squares)
+    return TrackResult(work, records, epochs, squares, rejections)
 
 
 def track(
@@ -242,6 +314,8 @@ def track(
     skip_bad_images: bool = False,
     write: bool = True,
     on_frame: Callable[[FrameRecord], None] | None = None,
+    kind: str = "squares",
+    markers: MarkerConfig | None = None,
 ) -> TrackResult:
     """``ivpose track``: images + dataset folder -> ``DIR/detections.csv``.
 
@@ -256,6 +330,8 @@ def track(
         (counted) instead of failing.
     write : bool
         Write ``detections.csv`` (False: only return the result).
+    kind, markers
+        See :func:`track_frames` (``"aruco"``: the dataset's fiducial markers).
 
     Raises
     ------
@@ -264,6 +340,11 @@ def track(
         Nothing is written in that case.
     """
     ds = load_dataset(dataset)
+    if kind == "aruco" and ds.markers is None:
+        raise DatasetError(
+            f"{Path(dataset) / 'dataset.yaml'}: no 'markers' section: --detector aruco needs "
+            "the dataset's markers (docs/dataset-format.md); use --detector squares"
+        )
     index = read_index(frames)
     source = str(Path(frames) / INDEX_NAME if Path(frames).is_dir() else Path(frames))
     rows = _match_index(ds, index, source)
@@ -288,7 +369,9 @@ def track(
                 return None
             raise
 
-    result = track_frames(ds, images, detector, association, estimator, on_frame)
+    result = track_frames(
+        ds, images, detector, association, estimator, on_frame, kind=kind, markers=markers
+    )
     if write:
         write_detections(result.dataset, dataset)
     return result
