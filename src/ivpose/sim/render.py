@@ -18,6 +18,10 @@ The scene
   :data:`SQUARE_SIZE` square on one vertical face; that face looks
   horizontally at the start position (:data:`ivpose.sim.simulate.FACING`, the paper's room
   layout). Cube faces are darker grey, shaded by the lamp.
+* With fiducial markers (:meth:`Scene.of_markers`) each cube carries one
+  marker instead of its square: the ``cv2.aruco`` pattern on a white quiet
+  zone, painted through the homography of its projected corners
+  (:func:`_paint_marker`); the landmarks are the marker corners.
 
 Rendering
 ---------
