@@ -10,7 +10,7 @@ from rich.console import Console
 from typer.testing import CliRunner
 
 from ivpose.cli import app
-from ivpose.evaluation.score import score, stats, summarize
+from ivpose.evaluation.score import SD_COLUMNS, score, sigma_containment, stats, summarize
 from ivpose.io.dataset import write_dataset
 from ivpose.io.results import write_results
 from ivpose.model.angles import angle_contained, wrap_angle
@@ -143,6 +143,36 @@ def test_tiny_containment() -> None:
     assert s.containment_rate_predict == 0.5  # t=2.5 in (yaw across pi), t=0.5 out
     assert s.containment_rate == 0.5
     assert s.n_not_contained == 2 and s.not_contained_t == [0.5, 1.0]
+    assert (s.n_checked, s.n_checked_image) == (4, 2)  # the denominators of those rates
+
+
+def test_sigma_containment() -> None:
+    """The k-sigma box of a point estimate, per axis, angles wrapped."""
+
+    def sd(values) -> dict:
+        return dict(zip(SD_COLUMNS, values, strict=True))
+
+    unit = [0.01] * 6
+    epochs = [
+        # 2.9 sigma off in x: inside at k = 3
+        Epoch(0.0, 0, "image", "ok", 1, 0, estimate=np.array([0.029, 0, 1, 0, 0, 0]),
+              extra=sd(unit)),
+        # 0.02 off in x, sd 0.005: 4 sigma, outside
+        Epoch(1.0, 1, "image", "ok", 1, 0, estimate=np.array([1.02, 0, 1, 0, 0, 0]),
+              extra=sd([0.005] + unit[1:])),
+        # yaw 179 deg vs truth 178 deg: 1 deg off; sd 0.01 rad: 1.7 sigma, inside
+        Epoch(2.0, 2, "image", "ok", 1, 0, estimate=np.array([2.0, 0, 1, 0, 0, 179 * DEG]),
+              extra=sd(unit)),
+        # yaw 178 deg vs truth -178 deg: 4 deg across +-pi (not 356): 7 sigma, outside
+        Epoch(3.0, 3, "image", "ok", 1, 0, estimate=np.array([3.0, 0, 1, 0, 0, 178 * DEG]),
+              extra=sd(unit)),
+        Epoch(3.0, None, "predict", "ok", 0, 0, estimate=np.zeros(6), extra=sd(unit)),
+    ]  # fmt: skip
+    assert sigma_containment(tiny(), epochs, k=3.0) == (2, 4)
+    assert sigma_containment(tiny(), epochs, k=8.0) == (4, 4)
+    no_sd = [Epoch(0.0, 0, "image", "ok", 1, 0, estimate=np.array([0, 0, 1, 0, 0, 0.0]))]
+    assert sigma_containment(tiny(), no_sd) == (0, 0)  # no standard deviations, not checked
+    assert sigma_containment(tiny(groundtruth=None), epochs) == (0, 0)
 
 
 def test_tiny_widths() -> None:

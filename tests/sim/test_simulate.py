@@ -17,6 +17,7 @@ from ivpose.model.camera import euler_rates, euler_zyx_to_matrix
 from ivpose.model.flight import Dataset
 from ivpose.sim.simulate import (
     ALTITUDE_BOUNDS,
+    CAMERAS,
     SCENARIOS,
     SimTruth,
     flight_state,
@@ -255,6 +256,45 @@ def test_duration_truncates() -> None:
 def test_bad_arguments(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         simulate(**kwargs)
+
+
+def test_variant_pixel_bound_camera_landmarks() -> None:
+    ds = simulate(
+        "paper-clean", seed=3, duration=4.0, pixel_bound=6.0, camera="distorted", n_landmarks=4
+    )
+    assert ds.bounds.pixel == 6.0 and ds.camera.fx == CAMERAS["distorted"].fx
+    assert ds.landmark_ids.tolist() == [1, 2, 3, 4]
+    assert all(set(ids.tolist()) <= {1, 2, 3, 4} for ids, _ in ds.detections)
+    err = np.abs(pixel_errors(ds)).max(axis=1)
+    assert err.max() < 0.9 * 6.0 and err.max() > 4.5  # uniform in 0.9 x the new bound
+    sim = ds.extras["simulation"]
+    assert (sim["pixel_bound"], sim["camera"], sim["n_landmarks"]) == (6.0, "distorted", 4)
+    assert "camera" not in simulate("paper-clean", duration=1.0).extras["simulation"]
+
+
+def test_variant_pixel_bound_sets_the_injected_faults() -> None:
+    """Tracking model: in-bound errors stay inside the new bound; beyond it, listed as faults."""
+    ds = simulate("paper", seed=0, duration=30.0, pixel_bound=7.0)
+    err = np.abs(pixel_errors(ds)).max(axis=1)
+    faults = ds.extras["injected_faults"]
+    assert len(faults) == int((err > 7.0).sum()) > 0
+    assert min(f["error"] for f in faults) > 7.0
+    assert (err <= 7.0).sum() and ((err > 4.5) & (err <= 7.0)).any()  # 5-7 px outliers: in bound
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"pixel_bound": 0.0}, "pixel bound"),
+        ({"camera": "fisheye"}, "unknown camera"),
+        ({"n_landmarks": 7}, "n_landmarks"),
+        ({"n_landmarks": 2.0}, "n_landmarks"),
+        ({"n_landmarks": True}, "n_landmarks"),
+    ],
+)
+def test_bad_variant_arguments(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        simulate("paper", duration=1.0, **kwargs)
 
 
 def test_simulate_is_fast() -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from ivpose.cli import (  # noqa: F401 (registration)
     bench,
+    campaign,
     experiment,
     import_,
     run,

@@ -76,6 +76,8 @@ class Score:
     yaw_deg: dict[str, float]
     n_scored: int  # ok image epochs with an estimate and a truth
     not_contained_t: list[float] = field(default_factory=list)
+    n_checked: int = 0  # ok epochs with a hull and a truth (containment denominators)
+    n_checked_image: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (NaN -> None); truth-based entries only with ground truth."""
@@ -84,6 +86,7 @@ class Score:
             for key in (
                 "containment_rate", "containment_rate_image", "containment_rate_predict",
                 "n_not_contained", "err2d_cm", "yaw_deg", "n_scored", "not_contained_t",
+                "n_checked", "n_checked_image",
             ):  # fmt: skip
                 d.pop(key)
         return d
@@ -197,6 +200,8 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
         yaw_deg=stats(yaw),
         n_scored=len(err2d),
         not_contained_t=missed,
+        n_checked=n_all,
+        n_checked_image=hits["image"][1],
     )
 
 
@@ -290,3 +295,38 @@ def summarize(
         "warnings": run_warnings(scores["n_image"], scores["n_faults"]),
         "meta": json_ready(meta or {}),
     }
+
+
+#: Extra columns of a point estimator's epochs holding its standard deviations
+#: (the EKF baseline writes them, :func:`ivpose.baselines.ekf.run_ekf`).
+SD_COLUMNS = tuple(f"sd_{ax}" for ax in AXES)
+
+
+def sigma_containment(dataset: Dataset, epochs: list[Epoch], k: float = 3.0) -> tuple[int, int]:
+    """How often the truth lies within ``k`` standard deviations of a point estimate.
+
+    An ok image epoch with an estimate, every one of :data:`SD_COLUMNS` in
+    its ``extra`` and a truth is *checked*; it is *inside* when
+    ``|estimate - truth| <= k sd`` on all six axes (angle differences
+    wrapped to ``[-pi, pi)``): the per-axis ``k``-sigma box, the integrity
+    claim a Gaussian filter makes.
+
+    Returns
+    -------
+    inside, checked : int
+    """
+    inside = checked = 0
+    for e in epochs:
+        if e.kind != "image" or e.status != "ok" or e.estimate is None:
+            continue
+        if not all(c in e.extra for c in SD_COLUMNS):
+            continue
+        truth = dataset.truth_at(e.t)
+        if truth is None:
+            continue
+        d = np.asarray(e.estimate, float) - truth
+        d[3:] = wrap_angle(d[3:])
+        sd = np.array([float(e.extra[c]) for c in SD_COLUMNS])
+        checked += 1
+        inside += bool(np.all(np.abs(d) <= k * sd))
+    return inside, checked

@@ -15,7 +15,7 @@ Sensors are sampled from that truth and perturbed inside their bounds
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -232,6 +232,9 @@ DISTORTED_LANDMARKS = PAPER_LANDMARKS + (
 )
 
 SPARSE_LANDMARKS = ((3.6, -0.8, 0.6), (4.6, 0.5, 1.3), (5.6, -2.4, 0.3))
+
+#: Cameras a scenario's own camera can be swapped for (``simulate(..., camera=NAME)``).
+CAMERAS: dict[str, Camera] = {"paper": PAPER_CAMERA, "distorted": DISTORTED_CAMERA}
 
 
 @dataclass(frozen=True)
@@ -513,6 +516,32 @@ def _check_args(scenario: str, altitude_bound: float | None, duration: float | N
     return SCENARIOS[scenario], paper_bounds(alt), dur
 
 
+def _variant(
+    sc: Scenario,
+    bounds: Bounds,
+    pixel_bound: float | None,
+    camera: str | None,
+    n_landmarks: int | None,
+) -> tuple[Scenario, Bounds]:
+    """The scenario and bounds with the optional overrides of :func:`simulate_with_truth`."""
+    if pixel_bound is not None:
+        pixel = float(pixel_bound)
+        if not (np.isfinite(pixel) and pixel > 0.0):
+            raise ValueError(f"pixel bound must be positive, got {pixel_bound!r}")
+        bounds = replace(bounds, pixel=pixel)
+    if camera is not None:
+        if camera not in CAMERAS:
+            raise ValueError(f"unknown camera {camera!r} (choose from {', '.join(CAMERAS)})")
+        sc = replace(sc, camera=CAMERAS[camera])
+    if n_landmarks is not None:
+        n = len(sc.landmarks)
+        whole = isinstance(n_landmarks, (int, np.integer)) and not isinstance(n_landmarks, bool)
+        if not (whole and 1 <= n_landmarks <= n):
+            raise ValueError(f"n_landmarks must be an integer in 1..{n}, got {n_landmarks!r}")
+        sc = replace(sc, landmarks=sc.landmarks[: int(n_landmarks)])
+    return sc, bounds
+
+
 def _sensor_rows(rng, fine: FlightState, clock: _Clock, bounds: Bounds):
     """Attitude and altitude rows (100 Hz plus every frame time) and ground truth."""
     t = clock.sensor / 1000.0
@@ -523,8 +552,8 @@ def _sensor_rows(rng, fine: FlightState, clock: _Clock, bounds: Bounds):
     return np.column_stack([t, att]), np.column_stack([t, alt]), truth
 
 
-def _metadata(name, sc, seed, dur, lm, bursts, t_frames, ids) -> dict:
-    """The ``simulation:`` extension block of dataset.yaml."""
+def _metadata(name, sc, seed, dur, lm, bursts, t_frames, ids, overrides: dict) -> dict:
+    """The ``simulation:`` extension block of dataset.yaml (``overrides``: those given)."""
     return {
         "generator": "ivpose.sim.simulate",
         "scenario": name,
@@ -554,6 +583,7 @@ def _metadata(name, sc, seed, dur, lm, bursts, t_frames, ids) -> dict:
             for b in bursts
             if b.frames
         ],
+        **{k: v for k, v in overrides.items() if v is not None},
     }
 
 
@@ -621,6 +651,10 @@ def simulate_with_truth(
     altitude_bound: float | None = None,
     duration: float | None = None,
     markers: str | None = None,
+    *,
+    pixel_bound: float | None = None,
+    camera: str | None = None,
+    n_landmarks: int | None = None,
 ) -> tuple[Dataset, SimTruth]:
     """Simulate a scenario; return the dataset and the truth behind it.
 
@@ -640,8 +674,20 @@ def simulate_with_truth(
         landmarks become fiducial markers (ids 1..L, centred on them, facing
         the start, side :data:`MARKER_SIDE`, geometry bound
         ``bounds.landmark``) and the landmarks are their corners.
+    pixel_bound : float, optional
+        Pixel error bound (default 4.5 px). In-bound errors stay inside it
+        (uniform model: within ``uniform_fraction`` of it; tracking model:
+        the 1.5 px Gaussian truncated at it); outliers and bursts keep their
+        5-10 and 20-60 px, and ``injected_faults`` lists those beyond it.
+    camera : str, optional
+        A key of :data:`CAMERAS` replacing the scenario's camera.
+    n_landmarks : int, optional
+        Keep only the scenario's first ``n_landmarks`` landmarks (markers).
+
+    Without the keyword options the dataset is the scenario's, draw for draw.
     """
     sc, bounds, dur = _check_args(scenario, altitude_bound, duration)
+    sc, bounds = _variant(sc, bounds, pixel_bound, camera, n_landmarks)
     if markers is not None and markers not in MARKER_KINDS:
         raise ValueError(f"unknown marker kind {markers!r} (choose from {', '.join(MARKER_KINDS)})")
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(7)]
@@ -668,8 +714,13 @@ def simulate_with_truth(
     velocity = _velocity_rows(rngs[4], fine, clock, bounds)
     lm_meas = lm + _uniform(rngs[5], NOISE_FRACTION * bounds.landmark, lm.shape)
     frame_ids = np.arange(len(t_frames), dtype=np.int64)
+    overrides = {
+        "pixel_bound": None if pixel_bound is None else bounds.pixel,
+        "camera": camera,
+        "n_landmarks": None if n_landmarks is None else len(sc.landmarks),
+    }
     extras = {
-        "simulation": _metadata(scenario, sc, seed, dur, lm, bursts, t_frames, ids),
+        "simulation": _metadata(scenario, sc, seed, dur, lm, bursts, t_frames, ids, overrides),
         "injected_faults": _faults(frame_ids, t_frames, idx, errors, bounds, bursts, ids),
     }
     if marker_set is not None:
@@ -705,6 +756,11 @@ def simulate(
     altitude_bound: float | None = None,
     duration: float | None = None,
     markers: str | None = None,
+    *,
+    pixel_bound: float | None = None,
+    camera: str | None = None,
+    n_landmarks: int | None = None,
 ) -> Dataset:
     """Simulate a scenario of :data:`SCENARIOS` (see :func:`simulate_with_truth`)."""
-    return simulate_with_truth(scenario, seed, altitude_bound, duration, markers)[0]
+    variant = {"pixel_bound": pixel_bound, "camera": camera, "n_landmarks": n_landmarks}
+    return simulate_with_truth(scenario, seed, altitude_bound, duration, markers, **variant)[0]
