@@ -72,6 +72,8 @@ def test_clopper_pearson_closed_forms_and_text() -> None:
     assert clopper_pearson(0, 20) == (0.0, pytest.approx(1.0 - 0.025 ** (1 / 20)))
     assert clopper_pearson(20, 20) == (pytest.approx(0.025 ** (1 / 20)), 1.0)
     assert Proportion(1000, 1000).text() == "100 % [99.63, 100]"
+    assert Proportion(112400, 112400).text() == "100 % [99.997, 100]"  # not [100, 100]
+    assert Proportion(0, 200000).text() == "0 % [0, 0.002]"
     assert Proportion(0, 0).text() == "-" and Proportion(0, 0).rate is None
     for k, n in ((-1, 3), (4, 3), (0, 0)):
         with pytest.raises(ValueError):

@@ -88,8 +88,13 @@ class Proportion:
 
 
 def _pct(x: float) -> str:
-    text = f"{100.0 * x:.2f}"
-    return "100" if text == "100.00" else ("0" if text == "0.00" else text)
+    """Percent with 2 decimals, more when that would print 0 or 100 for a value strictly between."""
+    for digits in range(2, 7):
+        text = f"{100.0 * x:.{digits}f}"
+        if 0.0 < x < 1.0 and float(text) in (0.0, 100.0):
+            continue
+        break
+    return "100" if x == 1.0 else ("0" if x == 0.0 else text)
 
 
 #: Integer columns summed over a group's flights.

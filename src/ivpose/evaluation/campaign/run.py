@@ -299,9 +299,12 @@ def run_campaign(
     header = [
         f"Spec: `{spec.source}` (resolved in `campaign.yaml`). {len(tasks)} task(s): "
         f"{agg.n_ok} complete, {len(agg.failures)} failed, {len(agg.missing)} missing.",
-        f"This run: {n_ran} task(s) run, {n_skipped} skipped as complete; {run_s:.1f} s "
-        f"(cluster start included) on {cluster}"
-        + (f" = {60.0 * n_ran / run_s:.1f} tasks/min." if n_ran and run_s > 0 else "."),
+        (
+            f"This run: {n_ran} task(s) run, {n_skipped} skipped as complete; {run_s:.1f} s "
+            f"(cluster start included) on {cluster} = {60.0 * n_ran / run_s:.1f} tasks/min."
+            if n_ran
+            else f"This run: nothing to run, {n_skipped} task(s) skipped as complete."
+        ),
         "One row per task in `campaign.csv`"
         + (" and `campaign.parquet`" if agg.parquet else "")
         + "; result folders, `summary.json` and `failure.json` under `tasks/`.",
