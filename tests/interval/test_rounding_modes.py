@@ -12,6 +12,7 @@ contain ``value ± bound`` exactly.
 from __future__ import annotations
 
 import functools
+import importlib
 import json
 import os
 import subprocess
@@ -24,11 +25,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from numba.core.dispatcher import Dispatcher
 
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
 from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.estimation.prediction import Predictor, step
 from ivpose.estimation.relaxed import solve_frame_relaxed, solve_frame_robust
+from ivpose.estimation.sensors import SensorRows
 from ivpose.interval.fpu import (
     FE_TONEAREST,
     ROUNDING_MODES,
@@ -39,7 +42,9 @@ from ivpose.interval.fpu import (
 )
 from ivpose.model.angles import intersect_boxes as intersect_angles
 from ivpose.model.angles import recentre_box as recentre_angles
+from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
+from ivpose.model.measurements import PositionFix
 from ivpose.sets.contractors import CtcFrame, FrameData, undistort_pixel_box
 from ivpose.sets.relaxed import CtcQFrame, inconsistent_detections
 from ivpose.sim.simulate import simulate
@@ -165,6 +170,15 @@ def exact_violations() -> dict[str, int]:
         w = np.array([b["altitude"], b["attitude"], b["attitude"]], dtype=object)
         bad += _outside(lo[2:5], hi[2:5], m - w, m + w)
     out["prior"] = bad
+    # position fixes (SensorRows.position_box, at the fix time)
+    sensors = SensorRows(Bounds(**vars(d.bounds)))
+    bad = 0
+    for k, row in enumerate(d.lm_s[:10]):
+        sensors.add(PositionFix(float(k), row.astype(float), d.bounds.landmark))
+        lo, hi = sensors.position_box(float(k), None)
+        X = np.array([F(c) for c in row], dtype=object)
+        bad += _outside(lo[:3], hi[:3], X - b["landmark"], X + b["landmark"])
+    out["position_fix"] = bad
     # propagation through the rows from an exactly level, non-rotating state: the
     # reachable x, y, z at t1 are x0 + sum dt_i [V_i - B, V_i + B] (rates are 0)
     rows = np.column_stack([d.times, d.vel[:, :3], np.zeros((200, 3))])
@@ -197,7 +211,7 @@ def test_inputs_are_inexact_decimals() -> None:
 
 @pytest.mark.parametrize("mode", MODES)
 def test_boxes_contain_the_decimals_in_every_mode(mode: str) -> None:
-    """Landmark, pixel, velocity, prior and propagated boxes contain value ± bound exactly."""
+    """Landmark, pixel, velocity, prior, position-fix and propagated boxes: value ± bound."""
     with caller_mode(mode):
         counts = exact_violations()
         after = rounding_mode()
@@ -336,6 +350,52 @@ def test_guard_sets_nearest_and_restores_the_caller_mode(mode: str) -> None:
             seen.append(rounding_mode())
         assert rounding_mode() == ROUNDING_MODES[mode]
     assert seen == [FE_TONEAREST] * 3
+
+
+#: Modules whose Python entry points call compiled kernels.
+KERNEL_CALLERS = (
+    "ivpose.sets.contractors",
+    "ivpose.sets.relaxed",
+    "ivpose.sets.paving",
+    "ivpose.estimation.frame",
+    "ivpose.estimation.prediction",
+    "ivpose.estimation.relaxed",
+    "ivpose.estimation.sensors",
+    "ivpose.estimation.estimator",
+    "ivpose.model.angles",
+    "ivpose.vision.squares",
+)
+
+
+def test_compiled_kernels_are_entered_in_nearest(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every compiled kernel the entry points call runs in round-to-nearest, caller upward.
+
+    The kernels are already compiled (a first run in round-to-nearest), then
+    each one a module's Python code can call is wrapped by a spy that records
+    the mode it is entered in.
+    """
+    _nearest_results()
+    with nearest_rounding():
+        _flight()
+    seen: list[tuple[str, int]] = []
+
+    def spy(name: str, kernel):
+        def wrapped(*args, **kwargs):
+            seen.append((name, rounding_mode()))
+            return kernel(*args, **kwargs)
+
+        return wrapped
+
+    for module_name in KERNEL_CALLERS:
+        module = importlib.import_module(module_name)
+        for name, obj in list(vars(module).items()):
+            if isinstance(obj, Dispatcher):
+                monkeypatch.setattr(module, name, spy(f"{module_name}.{name}", obj))
+    with caller_mode("upward"):
+        _results()
+        _flight()
+    assert len({name for name, _ in seen}) > 10
+    assert sorted({name for name, mode in seen if mode != FE_TONEAREST}) == []
 
 
 def test_after_import_codac() -> None:

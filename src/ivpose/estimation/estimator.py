@@ -317,6 +317,7 @@ class Estimator:
         lo, hi = intersect_boxes(self.lo, self.hi, p_lo, p_hi)
         return lo, hi, p_lo, p_hi
 
+    @round_to_nearest
     def propagate_to(self, t: float) -> None:
         """Propagate the current domain to time ``t`` (no-op if unknown or not later)."""
         if self.has_domain and self.t is not None and t > self.t:

@@ -164,6 +164,7 @@ def intersect(a_lo: float, a_hi: float, b_lo: float, b_hi: float) -> tuple[float
     return lo, hi
 
 
+@round_to_nearest
 def intersect_boxes(
     a_lo: np.ndarray, a_hi: np.ndarray, b_lo: np.ndarray, b_hi: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -180,6 +181,7 @@ def intersect_boxes(
     return lo, hi
 
 
+@round_to_nearest
 def recentre_box(lo: np.ndarray, hi: np.ndarray) -> None:
     """Shift roll, pitch and yaw by 2kπ each so that their centres lie in [-π, π) (in place).
 

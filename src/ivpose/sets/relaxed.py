@@ -359,6 +359,7 @@ class CtcQFrame(Contractor):
 # ---------------------------------------------------------------------------
 
 
+@round_to_nearest
 def inconsistent_detections(
     data: FrameData, paving: Subpaving, rel_tol: float = 0.05, inner_sweeps: int = 4
 ) -> np.ndarray:
