@@ -45,9 +45,13 @@ def run_command(
         "restart",
         "--fault-policy",
         help="restart (paper), retry (re-solve from the prior), relax (tolerate up to "
-        "--q-max bad detections) or strict-prediction (docs/robustness.md).",
+        "--q-max bad detections), strict-prediction, guard (every frame also tolerates one "
+        "undetected bad detection: keeps the truth, domains wider) or guard-narrow (guard's "
+        "domain carried, the strict one reported); docs/robustness.md says which to use when.",
     ),
-    q_max: int = typer.Option(2, "--q-max", help="Most detections relax may discard per frame."),
+    q_max: int = typer.Option(
+        2, "--q-max", help="Most detections the q-relaxed policies may discard per frame."
+    ),
     hull_relax: float = typer.Option(
         1.0, "--hull-relax", help="1: exact hull at eps; 2: ~1.3x faster, hulls a few % wider."
     ),

@@ -53,8 +53,10 @@ from ivpose.estimation.frame import FRAME_REL_TOL, solve_frame_data
 from ivpose.estimation.prediction import Predictor
 from ivpose.estimation.relaxed import (
     RELAXED_EPS_FACTOR,
+    GuardResult,
     RobustResult,
     solve_frame_relaxed,
+    solve_guarded,
     solve_robust_data,
 )
 from ivpose.estimation.sensors import SensorRows
@@ -81,6 +83,13 @@ class FaultPolicy(str, Enum):
     RELAX = "relax"
     #: Like relax, but a frame consistent alone and not with the prediction is a fault.
     STRICT_PREDICTION = "strict-prediction"
+    #: Tolerate one more faulty detection than the frame shows (``S_(q+1)``); when
+    #: the prediction needs more than the frame alone, the union of both.
+    GUARD = "guard"
+    #: As guard for the carried domain, but the epoch reports the strict set
+    #: ``S_0`` when it is non-empty (narrower; an undetected fault costs that
+    #: epoch, not the following ones).
+    GUARD_NARROW = "guard-narrow"
 
     def __str__(self) -> str:
         return str(self.value)
@@ -88,7 +97,17 @@ class FaultPolicy(str, Enum):
     @property
     def relaxed(self) -> bool:
         """Whether the policy solves with the q-relaxed solver (extension columns)."""
-        return self in (FaultPolicy.RELAX, FaultPolicy.STRICT_PREDICTION)
+        return self in (
+            FaultPolicy.RELAX,
+            FaultPolicy.STRICT_PREDICTION,
+            FaultPolicy.GUARD,
+            FaultPolicy.GUARD_NARROW,
+        )
+
+    @property
+    def guarded(self) -> bool:
+        """Whether the policy tolerates one undetected faulty detection per frame."""
+        return self in (FaultPolicy.GUARD, FaultPolicy.GUARD_NARROW)
 
 
 EMPTY_PAVING = Subpaving(np.empty((0, 6)), np.empty((0, 6)))
@@ -99,6 +118,17 @@ MAX_PREDICT_EPOCHS = 200_000
 #: Most integration steps (frame time span / ``max_step``) of one run with
 #: prediction: 10 million steps of 0.02 s are 55 h of flight.
 MAX_INTEGRATION_STEPS = 10_000_000
+#: The guarded policies never leave fewer detections than this (two determine
+#: x, y and yaw; a third makes the frame redundant).
+GUARD_MIN_KEPT = 3
+
+
+def _union(a: GuardResult, b: GuardResult) -> GuardResult:
+    """Hull of two guarded domains (both hypotheses kept); isolated by both only."""
+    return GuardResult(
+        np.minimum(a.lo, b.lo), np.maximum(a.hi, b.hi), max(a.level, b.level), min(a.q, b.q),
+        a.isolated & b.isolated, None, a.n_solves + b.n_solves,
+    )  # fmt: skip
 
 
 @dataclass
@@ -128,6 +158,9 @@ class EstimatorConfig:
         With ``restart`` or ``retry``: on fault epochs also run the q-relaxed
         search to name the faulty detections (diagnostic columns only, the
         domains are unchanged). Always on for the relaxed policies.
+    q_guard : int
+        With ``guard`` / ``guard-narrow``: faulty detections tolerated beyond
+        those the frame shows (0 = relax through leave-out unions).
     hull_relax : float
         Paver setting traded for speed (see :func:`ivpose.sets.paving.pave`):
         1 = the exact OuterSIVIA hull at ε (default), 2 = about 1.3x faster
@@ -143,6 +176,7 @@ class EstimatorConfig:
     q_max: int = 2
     isolate: bool = False
     hull_relax: float = 1.0
+    q_guard: int = 1
 
     def __post_init__(self) -> None:
         if not self.hull_relax >= 1.0:
@@ -156,6 +190,9 @@ class EstimatorConfig:
         if int(self.q_max) != self.q_max or self.q_max < 0:
             raise ValueError("q_max must be an integer >= 0")
         self.q_max = int(self.q_max)
+        if int(self.q_guard) != self.q_guard or not 0 <= self.q_guard <= self.q_max:
+            raise ValueError("q_guard must be an integer in [0, q_max]")
+        self.q_guard = int(self.q_guard)
         if self.predict_rate < 0:
             raise ValueError("predict_rate must be >= 0")
 
@@ -277,7 +314,9 @@ class Estimator:
         t = float(t)
         start_lo, start_hi, p_lo, p_hi = self._start(t)
         data = self._frame_data(detections)
-        if self.config.fault_policy.relaxed:
+        if self.config.fault_policy.guarded:
+            epoch = self._update_guarded(t, frame, detections, data, start_lo, start_hi, p_lo, p_hi)
+        elif self.config.fault_policy.relaxed:
             epoch = self._update_relaxed(t, frame, detections, data, start_lo, start_hi, p_lo, p_hi)
         else:
             epoch = self._update_strict(t, frame, detections, data, start_lo, start_hi, p_lo, p_hi)
@@ -370,6 +409,46 @@ class Estimator:
         extra = {**self._isolation(dets.ids, res), **self._integrity()}
         return self._image_epoch(t, frame, len(dets) - res.n_isolated, res.paving, extra)
 
+    def _update_guarded(self, t, frame, dets, data, start_lo, start_hi, p_lo, p_hi) -> Epoch:
+        """Image epoch under ``guard`` or ``guard-narrow`` (docs/robustness.md)."""
+        cfg = self.config
+        from_prediction = self.has_domain and cfg.use_prediction
+        start_lo, start_hi = self._with_fixes(t, start_lo, start_hi)
+        res = self._guarded(data, start_lo, start_hi, cfg.q_max)
+        base = min(cfg.q_guard, len(dets) - GUARD_MIN_KEPT)
+        if from_prediction and (res.is_empty or res.level > max(base, 0)):
+            # the prediction needs more faulty detections than the frame alone may:
+            # either the prediction lost the truth (an earlier undetected fault) or
+            # this frame has more faults; the union of both hypotheses keeps the truth
+            alone = self._guarded(data, *self._with_fixes(t, p_lo, p_hi), (
+                cfg.q_max if res.is_empty else res.level - 1
+            ))  # fmt: skip
+            if not alone.is_empty:
+                res = alone if res.is_empty else _union(res, alone)
+        isolation = {
+            "q": res.q,
+            "n_isolated": res.n_isolated,
+            "isolated": ";".join(str(int(k)) for k in np.asarray(dets.ids)[res.isolated]) or None,
+        }
+        if res.is_empty:
+            self.reset()
+            self.last_paving = EMPTY_PAVING
+            extra = {**isolation, "q_guard": None, "fault": "inconsistent"}
+            return Epoch(t, frame, EpochKind.IMAGE, EpochStatus.FAULT, len(dets), 0, extra=extra)
+        lo, hi = res.lo.copy(), res.hi.copy()
+        recentre_box(lo, hi)
+        self.lo, self.hi, self.t = lo, hi, t
+        self.q_assumed += int(res.q)
+        self.last_paving = Subpaving(lo[None, :], hi[None, :])
+        extra = {**isolation, "q_guard": res.level, **self._integrity()}
+        epoch = self._image_epoch(t, frame, len(dets) - res.n_isolated, self.last_paving, extra)
+        if cfg.fault_policy is FaultPolicy.GUARD_NARROW and res.strict is not None:
+            s_lo, s_hi = res.strict[0].copy(), res.strict[1].copy()
+            recentre_box(s_lo, s_hi)
+            epoch.lo, epoch.hi = s_lo, s_hi
+            epoch.estimate = point_estimate(s_lo, s_hi)
+        return epoch
+
     def _image_epoch(self, t, frame, n_used: int, paving: Subpaving, extra: dict) -> Epoch:
         return Epoch(
             t=t,
@@ -429,6 +508,14 @@ class Estimator:
         return solve_robust_data(
             data, lo, hi, q_max=q_max, q_min=q_min, eps=cfg.eps, max_boxes=cfg.max_boxes
         )
+
+    def _guarded(self, data: FrameData, lo: np.ndarray, hi: np.ndarray, q_max: int) -> GuardResult:
+        """The guarded domain of the frame in ``[lo, hi]`` (:func:`solve_guarded`)."""
+        cfg = self.config
+        return solve_guarded(
+            data, lo, hi, q_guard=cfg.q_guard, q_max=q_max, min_kept=GUARD_MIN_KEPT,
+            eps=cfg.eps, max_boxes=cfg.max_boxes,
+        )  # fmt: skip
 
     def _consistent(self, data: FrameData, lo: np.ndarray, hi: np.ndarray, q: int) -> bool:
         """Whether the q-relaxed set of the frame in ``[lo, hi]`` may be non-empty."""

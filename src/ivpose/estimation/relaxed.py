@@ -9,6 +9,7 @@ consistent, names the detections proved faulty under that assumption
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import combinations
 
 import numpy as np
 
@@ -220,3 +221,142 @@ def solve_frame_robust(
         data, prior_lo, prior_hi, q_max=q_max, eps=eps, max_boxes=max_boxes,
         relaxed_eps_factor=relaxed_eps_factor, refine=refine,
     )  # fmt: skip
+
+
+@dataclass
+class GuardResult:
+    """Outcome of :func:`solve_guarded`.
+
+    Attributes
+    ----------
+    lo, hi : ndarray (6,) or None
+        Hull of ``S_level`` (None when no level ``<= q_max`` is consistent).
+    level : int or None
+        Number of violated detections the domain tolerates.
+    q : int or None
+        Smallest number of violated detections making the frame consistent
+        (``<= level``; None when none ``<= q_max`` does).
+    isolated : ndarray of bool (k,)
+        Detections dropped by every consistent hypothesis of the level (proved
+        faulty under "at most ``level`` faulty detections").
+    strict : (ndarray, ndarray) or None
+        Hull of the strict set ``S_0`` when it is non-empty.
+    n_solves : int
+        Strict pavings computed.
+    """
+
+    lo: np.ndarray | None
+    hi: np.ndarray | None
+    level: int | None
+    q: int | None
+    isolated: np.ndarray
+    strict: tuple[np.ndarray, np.ndarray] | None = None
+    n_solves: int = 0
+
+    @property
+    def is_empty(self) -> bool:
+        return self.lo is None
+
+    @property
+    def n_isolated(self) -> int:
+        return int(np.count_nonzero(self.isolated))
+
+
+def _leave_out_union(
+    data: FrameData, lo: np.ndarray, hi: np.ndarray, q: int, eps: np.ndarray, max_boxes: int
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, int]:
+    """Hull of ``S_q`` as the union of the strict sets leaving out each q detections.
+
+    ``S_q`` (poses violating at most q detections) is exactly the union over
+    the subsets D of q detections of the strict set of the others. Each
+    strict set is paved by the compiled hull paver, so its hull is exact at
+    ε: for q = 1 and 5-6 detections this is several times faster, and
+    tighter, than OuterSIVIA over the q-relaxed contractor (``CtcQFrame``
+    projects the q-intersection per coordinate). Detection j is isolated
+    when every non-empty member leaves j out.
+    """
+    k = data.P.shape[0]
+    los, his, drops = [], [], []
+    n = 0
+    for drop in combinations(range(k), q):
+        keep = np.ones(k, dtype=bool)
+        keep[list(drop)] = False
+        sp = solve_frame_relaxed(subset(data, keep), lo, hi, 0, eps, max_boxes)
+        n += 1
+        if not sp.is_empty:
+            a, b = sp.hull()
+            los.append(a)
+            his.append(b)
+            drops.append(set(drop))
+    isolated = np.zeros(k, dtype=bool)
+    if not los:
+        return None, None, isolated, n
+    isolated[sorted(set.intersection(*drops))] = True
+    return np.min(los, axis=0), np.max(his, axis=0), isolated, n
+
+
+def solve_guarded(
+    data: FrameData,
+    prior_lo: np.ndarray,
+    prior_hi: np.ndarray,
+    q_guard: int = 1,
+    q_max: int = 2,
+    min_kept: int = 3,
+    eps: np.ndarray | None = None,
+    max_boxes: int = 20000,
+) -> GuardResult:
+    """Domain of a frame that tolerates ``q_guard`` more faulty detections than it shows.
+
+    The smallest level ``q >= min(q_guard, k - min_kept)`` with ``S_q``
+    non-empty is searched up to ``q_max`` (:func:`_leave_out_union`); the
+    domain is the hull of that ``S_q``. A frame whose detections are all
+    inside their bounds, or that has at most ``q`` faulty detections, keeps
+    the truth, however consistent a faulty detection is with a wrong pose
+    (the undetected faults of the strict solver). ``min_kept`` detections
+    always remain (two determine x, y and yaw; three leave one redundant).
+
+    Parameters
+    ----------
+    data : FrameData
+    prior_lo, prior_hi : ndarray (6,)
+        Starting box (may be empty: ``lo > hi`` gives an empty result).
+    q_guard, q_max, min_kept : int
+    eps : ndarray (6,), optional
+    max_boxes : int
+
+    Returns
+    -------
+    GuardResult
+    """
+    ensure_round_to_nearest()
+    eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
+    k = data.P.shape[0]
+    lo = np.asarray(prior_lo, float)
+    hi = np.asarray(prior_hi, float)
+    none = np.zeros(k, dtype=bool)
+    if np.any(lo > hi):
+        return GuardResult(None, None, None, None, none)
+    base = max(min(q_guard, k - min_kept), 0)
+    n_solves = 0
+    strict = None
+    if base > 0:
+        s0 = solve_frame_relaxed(data, lo, hi, 0, eps, max_boxes)
+        n_solves += 1
+        strict = None if s0.is_empty else s0.hull()
+    for level in range(base, min(q_max, k) + 1):
+        l_lo, l_hi, isolated, n = _leave_out_union(data, lo, hi, level, eps, max_boxes)
+        n_solves += n
+        if l_lo is None:
+            continue
+        if level == 0:
+            strict = (l_lo, l_hi)
+        q = 0 if strict is not None else level
+        for q_try in range(1, min(base, level) if strict is None else 0):
+            # levels below the guard were not searched: the smallest consistent q
+            t_lo, _, _, n = _leave_out_union(data, lo, hi, q_try, eps, max_boxes)
+            n_solves += n
+            if t_lo is not None:
+                q = q_try
+                break
+        return GuardResult(l_lo, l_hi, level, q, isolated, strict, n_solves)
+    return GuardResult(None, None, None, None, none, None, n_solves)

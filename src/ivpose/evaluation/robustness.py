@@ -47,6 +47,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections import Counter
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -68,8 +69,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from ivpose.estimation.estimator import EstimatorConfig
 
 #: Scenarios and policies of the comparison, in display order.
-SCENARIOS = ("paper", "paper-hard")
-POLICIES = ("restart", "retry", "relax", "strict-prediction")
+SCENARIOS = ("paper", "paper-hard", "paper-clean")
+POLICIES = ("restart", "retry", "relax", "strict-prediction", "guard", "guard-narrow")
 STATS = ("mean", "median", "p95", "max")
 
 
@@ -183,6 +184,12 @@ def robustness_metrics(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, Any]:
             continue
         by_flag[flag][0] += int(contains(np.asarray(e.lo), np.asarray(e.hi), truth))
         by_flag[flag][1] += 1
+    inbound = [  # ok image epochs whose own detections all respect their bounds
+        e for e in ok if e.lo is not None and int(e.frame) not in faulty_frames
+    ]
+    n_in = sum(contains(np.asarray(e.lo), np.asarray(e.hi), ds.truth_at(e.t)) for e in inbound)
+    predict = [e for e in epochs if e.kind == "predict" and e.status == "ok" and e.lo is not None]
+    p_width = np.mean([np.subtract(e.hi, e.lo) for e in predict], axis=0) if predict else None
     runs, run = [], 0  # lengths of the runs of consecutive ok image epochs missing the truth
     for e in image:
         truth = ds.truth_at(e.t) if e.status == "ok" and e.lo is not None else None
@@ -194,9 +201,16 @@ def robustness_metrics(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, Any]:
         run = 0 if e.status == "ok" else run
     if run:
         runs.append(run)
+    per_frame = Counter(fr for fr, _ in faults)
+    starts = Counter(min(per_frame.get(fr, 0), 2) for fr in loss_starts(ds, image))
     return {
         "n_image": len(image),
+        "containment_inbound": _ratio(int(n_in), len(inbound)),
+        "n_inbound": len(inbound),
+        "predict_width_x_cm": None if p_width is None else 100.0 * float(p_width[0]),
+        "predict_width_yaw_deg": None if p_width is None else math.degrees(float(p_width[5])),
         "n_loss_episodes": len(runs),
+        "loss_starts_by_faults": {"0": starts[0], "1": starts[1], "2+": starts[2]},
         "mean_loss_frames": float(np.mean(runs)) if runs else None,
         "max_loss_frames": max(runs) if runs else 0,
         "n_relaxed": len(relaxed),
@@ -215,6 +229,66 @@ def robustness_metrics(ds: Dataset, epochs: Sequence[Epoch]) -> dict[str, Any]:
         "flag_precision": _ratio(len(flagged & faulty_frames), len(flagged)),
         "flag_recall": _ratio(len(flagged & faulty_frames), len(faulty_frames)),
         "q_histogram": {str(q): sum(_q(e) == q for e in ok) for q in sorted({_q(e) for e in ok})},
+    }
+
+
+def loss_starts(ds: Dataset, image: Sequence[Epoch]) -> list[int]:
+    """Frames where a loss run begins (an ok image epoch missing the truth after one holding it)."""
+    out, lost = [], False
+    for e in image:
+        if e.status != "ok" or e.lo is None:
+            continue
+        miss = not contains(np.asarray(e.lo), np.asarray(e.hi), ds.truth_at(e.t))
+        if miss and not lost:
+            out.append(int(e.frame))
+        lost = miss
+    return out
+
+
+def fault_limits(ds: Dataset, eps: np.ndarray | None = None) -> dict[str, Any]:
+    """How many injected faults no bounded-error method could detect (ground truth used).
+
+    For each frame holding an injected out-of-bound detection, the strict set
+    of all its detections is paved inside the neighbourhood of the true pose
+    (x, y, yaw within ε of the paver, z, roll, pitch within their sensor
+    bounds). Non-empty means the out-of-bound detections are consistent
+    with poses as close to the truth as the paver resolves: no test of
+    these measurements against their bounds can reveal them, and the same
+    measurements are consistent with shifted poses, which is how an
+    undetected fault moves a domain away from the truth.
+
+    Returns
+    -------
+    dict
+        ``n_faulty_frames``, ``n_multi`` (frames with two or more
+        out-of-bound detections), ``n_invisible`` (consistent with the
+        truth's neighbourhood) and ``n_invisible_multi``.
+    """
+    from ivpose.estimation.relaxed import solve_frame_relaxed
+    from ivpose.sets.contractors import FrameData
+    from ivpose.sets.paving import DEFAULT_EPS
+
+    eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
+    injected = ds.extras.get("injected_faults", []) or []
+    per_frame = Counter(int(f["frame"]) for f in injected)
+    row_of = {int(fr): i for i, fr in enumerate(ds.frame_ids)}
+    b = ds.bounds
+    r = np.array([eps[0], eps[1], b.altitude, b.attitude, b.attitude, eps[5]])
+    n_invisible = n_invisible_multi = 0
+    for fr, n in sorted(per_frame.items()):
+        i = row_of[fr]
+        ids, uv = ds.detections[i]
+        truth = ds.truth_at(float(ds.frame_t[i]))
+        data = FrameData.build(ds.camera, ds.landmark_map.positions(ids), uv, b.pixel, b.landmark)
+        sp = solve_frame_relaxed(data, truth - r, truth + r, 0, eps)
+        if not sp.is_empty:
+            n_invisible += 1
+            n_invisible_multi += n >= 2
+    return {
+        "n_faulty_frames": len(per_frame),
+        "n_multi": sum(n >= 2 for n in per_frame.values()),
+        "n_invisible": n_invisible,
+        "n_invisible_multi": n_invisible_multi,
     }
 
 
@@ -253,12 +327,15 @@ def _num(v: float | None, digits: int = 2) -> str:
 def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     """The two tables (integrity, accuracy) as text cells: (title, header, rows)."""
     head1 = [
-        "scenario", "policy", "contain %", "contain img %", "fault %", "relaxed %",
-        "cond. epochs", "contain cond. %", "loss runs", "mean/max frames", "iso prec %",
+        "scenario", "policy", "contain %", "contain img %", "contain in-bound img %", "fault %",
+        "relaxed %",
+        "cond. epochs", "contain cond. %", "loss runs", "mean/max frames",
+        "runs from 0/1/2+ faults", "iso prec %",
         "iso recall %", "burst recall %", "flag prec %", "flag recall %",
     ]  # fmt: skip
     head2 = [
-        "scenario", "policy", "x width cm", "y width cm", "yaw width deg",
+        "scenario", "policy", "x width cm", "y width cm", "yaw width deg", "pred x width cm",
+        "pred yaw width deg",
         *(f"2D {s} cm" for s in STATS), *(f"yaw {s} deg" for s in STATS), "wall s",
     ]  # fmt: skip
     rows1, rows2 = [], []
@@ -266,16 +343,19 @@ def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
         m = run["metrics"]
         rows1.append([
             run["scenario"], run["policy"], _pct(m["containment"]), _pct(m["containment_image"]),
-            _pct(m["fault_rate"]), _pct(m["relaxed_rate"]), str(m["n_conditional"]),
+            _pct(m["containment_inbound"]), _pct(m["fault_rate"]), _pct(m["relaxed_rate"]),
+            str(m["n_conditional"]),
             _pct(m["containment_conditional"]), str(m["n_loss_episodes"]),
             f"{_num(m['mean_loss_frames'], 1)} / {m['max_loss_frames']}",
+            "/".join(str(m["loss_starts_by_faults"][k]) for k in ("0", "1", "2+")),
             _pct(m["isolation_precision"]),
             _pct(m["isolation_recall"]), _pct(m["isolation_recall_bursts"]),
             _pct(m["flag_precision"]), _pct(m["flag_recall"]),
         ])  # fmt: skip
         rows2.append([
             run["scenario"], run["policy"], _num(m["width_x_cm"], 1), _num(m["width_y_cm"], 1),
-            _num(m["width_yaw_deg"], 2), *(_num(m["err2d_cm"][s]) for s in STATS),
+            _num(m["width_yaw_deg"], 2), _num(m["predict_width_x_cm"], 1),
+            _num(m["predict_width_yaw_deg"], 2), *(_num(m["err2d_cm"][s]) for s in STATS),
             *(_num(m["yaw_deg"][s]) for s in STATS), _num(run["wall_time_s"], 1),
         ])  # fmt: skip
     return [
@@ -305,7 +385,10 @@ def markdown(result: dict) -> str:
         lines.append(
             f"- `{name}`: {info['n_frames']} frames, {info['n_injected']} injected out-of-bound "
             f"detections ({info['n_bursts']} burst, {info['n_outliers']} outlier) in "
-            f"{info['n_faulty_frames']} frames"
+            f"{info['n_faulty_frames']} frames ({info['limits']['n_multi']} with two or more); "
+            f"in {info['limits']['n_invisible']} of these frames "
+            f"({info['limits']['n_invisible_multi']} with two or more) every detection is "
+            "consistent with a pose within ε of the truth (undetectable by any bounded-error test)"
         )
     lines.append("")
     for title, head, rows in tables(result):
@@ -401,6 +484,7 @@ def run_robustness_experiment(
             "n_bursts": sum(f["kind"] == "burst" for f in inj),
             "n_outliers": sum(f["kind"] != "burst" for f in inj),
             "n_faulty_frames": len({f["frame"] for f in inj}),
+            "limits": fault_limits(ds),
         }
         tasks += [_Task(sc, p, blind(ds), q_max) for p in policies]
     t_warm = time.perf_counter()
