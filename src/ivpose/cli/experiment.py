@@ -54,7 +54,7 @@ def experiment_robustness_command(
     jobs: int = typer.Option(2, "--jobs", min=1, help="Worker processes."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("experiment folder")),
 ) -> None:
-    """Fault policies (restart, retry, relax, strict-prediction) on paper and paper-hard."""
+    """Every fault policy on the paper, paper-hard and paper-clean flights."""
     from rich.console import Console
 
     from ivpose.evaluation.robustness import run_robustness_experiment

@@ -1,9 +1,10 @@
 """Fault policies side by side: ``ivpose experiment robustness --out DIR``.
 
-:func:`run_robustness_experiment` simulates the ``paper`` and ``paper-hard``
-flights, localizes each with every fault policy of
+:func:`run_robustness_experiment` simulates the ``paper``, ``paper-hard``
+and ``paper-clean`` flights, localizes each with every fault policy of
 :class:`ivpose.estimation.estimator.EstimatorConfig` (``restart``, ``retry``,
-``relax``, ``strict-prediction``), and writes to ``DIR``:
+``relax``, ``strict-prediction``, ``guard``, ``guard-narrow``), and writes
+to ``DIR``:
 
 * ``datasets/<scenario>/``: the simulated flights (ground truth and the
   list of injected faults included, for the scorer only);
@@ -18,8 +19,9 @@ read back from disk against the dataset read back from disk.
 
 Measures per scenario and policy
 --------------------------------
-* containment: fraction of ``ok`` epochs (image + predict, and image only)
-  whose hull contains the truth (:func:`ivpose.evaluation.score.score`), also split by
+* containment: fraction of ``ok`` epochs (image + predict, image only, and
+  image epochs whose own detections respect their bounds) whose hull
+  contains the truth (:func:`ivpose.evaluation.score.score`), also split by
   the ``integrity`` flag (``nominal`` / ``conditional``);
 * fault rate (image epochs with status ``fault``) and relaxed rate (``ok``
   image epochs with ``q > 0``);
@@ -31,11 +33,15 @@ Measures per scenario and policy
 * loss episodes: runs of consecutive ``ok`` image epochs whose hull misses
   the truth (an undetected fault and its propagation through the
   prediction; fault epochs inside a run neither end nor extend it), their
-  number, mean and longest length in frames;
+  number, mean and longest length in frames, and how many start at a frame
+  with 0, 1, 2+ injected faults;
+* the limits of any bounded-error method (:func:`fault_limits`, per
+  dataset): faulty frames whose detections are all consistent with the
+  truth's ε-neighbourhood;
 * frame flags: frames flagged (fault or relaxed) against frames holding an
   injected fault (precision / recall);
-* mean hull widths and Table I errors (2-D cm, yaw deg: mean, median, p95,
-  max).
+* mean hull widths (image epochs; x and yaw of the predict epochs) and
+  Table I errors (2-D cm, yaw deg: mean, median, p95, max).
 
 ``restart`` and ``retry`` are run with ``isolate=True``: their fault rows
 also name the detections the q-relaxed search proves faulty (diagnostic
