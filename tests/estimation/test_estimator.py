@@ -195,7 +195,7 @@ def _roll_through_pi_flight():
     )
 
 
-@pytest.mark.parametrize("policy", ["restart", "retry", "relax"])
+@pytest.mark.parametrize("policy", ["restart", "retry", "relax", "guard", "guard-narrow"])
 def test_roll_crossing_pi_is_consistent(policy):
     """Issue 11 item 2: the prior ∩ prediction follows the modulo-2π rule for roll too."""
     ds = _roll_through_pi_flight()

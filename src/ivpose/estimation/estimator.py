@@ -36,7 +36,8 @@ Fault policies (:class:`FaultPolicy`): ``restart`` (the paper's, default) and
 ``retry`` as above; ``relax`` and ``strict-prediction`` solve an inconsistent
 frame with the q-relaxed solver (poses violating at most q detections,
 smallest q ≤ ``q_max``), report the detections proved faulty and an integrity
-flag (see docs/robustness.md).
+flag; ``guard`` and ``guard-narrow`` also tolerate one undetected faulty
+detection on every frame with at least four (see docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -83,8 +84,8 @@ class FaultPolicy(str, Enum):
     RELAX = "relax"
     #: Like relax, but a frame consistent alone and not with the prediction is a fault.
     STRICT_PREDICTION = "strict-prediction"
-    #: Tolerate one more faulty detection than the frame shows (``S_(q+1)``); when
-    #: the prediction needs more than the frame alone, the union of both.
+    #: Tolerate one faulty detection even on a consistent frame (``S_q``, smallest
+    #: q >= 1); when the prediction needs more than the frame alone, the union of both.
     GUARD = "guard"
     #: As guard for the carried domain, but the epoch reports the strict set
     #: ``S_0`` when it is non-empty (narrower; an undetected fault costs that
@@ -159,8 +160,9 @@ class EstimatorConfig:
         search to name the faulty detections (diagnostic columns only, the
         domains are unchanged). Always on for the relaxed policies.
     q_guard : int
-        With ``guard`` / ``guard-narrow``: faulty detections tolerated beyond
-        those the frame shows (0 = relax through leave-out unions).
+        With ``guard`` / ``guard-narrow``: the smallest number of violated
+        detections every frame's domain tolerates, consistent or not
+        (0 = relax through leave-out unions).
     hull_relax : float
         Paver setting traded for speed (see :func:`ivpose.sets.paving.pave`):
         1 = the exact OuterSIVIA hull at ε (default), 2 = about 1.3x faster

@@ -305,7 +305,7 @@ def solve_guarded(
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
 ) -> GuardResult:
-    """Domain of a frame that tolerates ``q_guard`` more faulty detections than it shows.
+    """Domain of a frame that tolerates ``q_guard`` faulty detections even when consistent.
 
     The smallest level ``q >= min(q_guard, k - min_kept)`` with ``S_q``
     non-empty is searched up to ``q_max`` (:func:`_leave_out_union`); the
