@@ -126,6 +126,6 @@ def test_solve_guarded_tolerates_and_isolates(clean_flight):
     bad = uv.copy()
     bad[0] += np.where(bad[0] < [ds.camera.cx, ds.camera.cy], 60.0, -60.0)
     res = solve_guarded(FrameData.build(ds.camera, points, bad, b.pixel, b.landmark), lo, hi)
-    assert res.q == 1 and res.level == 1 and res.strict is None
+    assert res.q == 1 and res.level == min(2, len(ids) - 3) and res.strict is None
     assert res.isolated.tolist() == [True] + [False] * (len(ids) - 1)
     assert contains(res.lo, res.hi, truth.frame_pose[i])

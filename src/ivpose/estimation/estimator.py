@@ -84,8 +84,8 @@ class FaultPolicy(str, Enum):
     RELAX = "relax"
     #: Like relax, but a frame consistent alone and not with the prediction is a fault.
     STRICT_PREDICTION = "strict-prediction"
-    #: Tolerate one faulty detection even on a consistent frame (``S_q``, smallest
-    #: q >= 1); when the prediction needs more than the frame alone, the union of both.
+    #: Tolerate one more faulty detection than the frame shows (``S_(q+1)``); when
+    #: the prediction needs more than the frame alone, the union of both.
     GUARD = "guard"
     #: As guard for the carried domain, but the epoch reports the strict set
     #: ``S_0`` when it is non-empty (narrower; an undetected fault costs that
@@ -160,9 +160,9 @@ class EstimatorConfig:
         search to name the faulty detections (diagnostic columns only, the
         domains are unchanged). Always on for the relaxed policies.
     q_guard : int
-        With ``guard`` / ``guard-narrow``: the smallest number of violated
-        detections every frame's domain tolerates, consistent or not
-        (0 = relax through leave-out unions).
+        With ``guard`` / ``guard-narrow``: faulty detections every frame's
+        domain tolerates beyond those the frame shows (0 = relax through
+        leave-out unions).
     hull_relax : float
         Paver setting traded for speed (see :func:`ivpose.sets.paving.pave`):
         1 = the exact OuterSIVIA hull at ε (default), 2 = about 1.3x faster
@@ -417,14 +417,13 @@ class Estimator:
         from_prediction = self.has_domain and cfg.use_prediction
         start_lo, start_hi = self._with_fixes(t, start_lo, start_hi)
         res = self._guarded(data, start_lo, start_hi, cfg.q_max)
-        base = min(cfg.q_guard, len(dets) - GUARD_MIN_KEPT)
-        if from_prediction and (res.is_empty or res.level > max(base, 0)):
-            # the prediction needs more faulty detections than the frame alone may:
-            # either the prediction lost the truth (an earlier undetected fault) or
-            # this frame has more faults; the union of both hypotheses keeps the truth
-            alone = self._guarded(data, *self._with_fixes(t, p_lo, p_hi), (
-                cfg.q_max if res.is_empty else res.level - 1
-            ))  # fmt: skip
+        if from_prediction and (res.is_empty or res.q > 0):
+            # does the frame alone need fewer faulty detections than with the
+            # prediction? Then either the prediction lost the truth (an earlier
+            # undetected fault) or this frame has more faults than it shows: the
+            # union of both hypotheses keeps the truth
+            q_alone = cfg.q_max if res.is_empty else res.q - 1
+            alone = self._guarded(data, *self._with_fixes(t, p_lo, p_hi), q_alone)
             if not alone.is_empty:
                 res = alone if res.is_empty else _union(res, alone)
         isolation = {

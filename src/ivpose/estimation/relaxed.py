@@ -305,15 +305,19 @@ def solve_guarded(
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
 ) -> GuardResult:
-    """Domain of a frame that tolerates ``q_guard`` faulty detections even when consistent.
+    """Domain of a frame that tolerates ``q_guard`` more faulty detections than it shows.
 
-    The smallest level ``q >= min(q_guard, k - min_kept)`` with ``S_q``
-    non-empty is searched up to ``q_max`` (:func:`_leave_out_union`); the
-    domain is the hull of that ``S_q``. A frame whose detections are all
-    inside their bounds, or that has at most ``q`` faulty detections, keeps
-    the truth, however consistent a faulty detection is with a wrong pose
-    (the undetected faults of the strict solver). ``min_kept`` detections
-    always remain (two determine x, y and yaw; three leave one redundant).
+    The smallest ``q* <= q_max`` with ``S_q*`` non-empty is searched
+    (:func:`_leave_out_union`: the strict set, then the leave-one-out union,
+    ...); the domain is the hull of ``S_level``, ``level = q* + q_guard``
+    (at most ``k - min_kept``). A frame with at most ``level`` faulty
+    detections keeps the truth, however consistent a faulty detection is
+    with a wrong pose (the undetected faults of the strict solver): on a
+    consistent frame one undetected fault, on a frame with one detected
+    fault (a burst) one more (an outlier in the same frame). ``min_kept``
+    detections always remain (two determine x, y and yaw; three leave one
+    redundant). The isolated detections are those of ``S_q*`` (proved
+    faulty under "at most q* faulty detections", as for ``relax``).
 
     Parameters
     ----------
@@ -336,27 +340,16 @@ def solve_guarded(
     none = np.zeros(k, dtype=bool)
     if np.any(lo > hi):
         return GuardResult(None, None, None, None, none)
-    base = max(min(q_guard, k - min_kept), 0)
     n_solves = 0
-    strict = None
-    if base > 0:
-        s0 = solve_frame_relaxed(data, lo, hi, 0, eps, max_boxes)
-        n_solves += 1
-        strict = None if s0.is_empty else s0.hull()
-    for level in range(base, min(q_max, k) + 1):
-        l_lo, l_hi, isolated, n = _leave_out_union(data, lo, hi, level, eps, max_boxes)
+    for q in range(min(q_max, k) + 1):
+        l_lo, l_hi, isolated, n = _leave_out_union(data, lo, hi, q, eps, max_boxes)
         n_solves += n
         if l_lo is None:
             continue
-        if level == 0:
-            strict = (l_lo, l_hi)
-        q = 0 if strict is not None else level
-        for q_try in range(1, min(base, level) if strict is None else 0):
-            # levels below the guard were not searched: the smallest consistent q
-            t_lo, _, _, n = _leave_out_union(data, lo, hi, q_try, eps, max_boxes)
+        strict = (l_lo, l_hi) if q == 0 else None
+        level = max(q, min(q + q_guard, k - min_kept))
+        if level > q:  # a superset of S_q, hence non-empty
+            l_lo, l_hi, _, n = _leave_out_union(data, lo, hi, level, eps, max_boxes)
             n_solves += n
-            if t_lo is not None:
-                q = q_try
-                break
         return GuardResult(l_lo, l_hi, level, q, isolated, strict, n_solves)
     return GuardResult(None, None, None, None, none, None, n_solves)
