@@ -61,6 +61,7 @@ from ivpose.estimation.relaxed import (
     solve_robust_data,
 )
 from ivpose.estimation.sensors import SensorRows
+from ivpose.interval.fpu import round_to_nearest
 from ivpose.model.angles import intersect_boxes, recentre_box, wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
@@ -249,6 +250,7 @@ class Estimator:
 
     # -- measurements in ---------------------------------------------------------
 
+    @round_to_nearest
     def add(self, *rows: SensorRow) -> None:
         """Sensor rows as they arrive (each kind in increasing time order)."""
         for row in rows:
@@ -257,6 +259,7 @@ class Estimator:
             else:
                 self.sensors.add(row)
 
+    @round_to_nearest
     def add_velocity(self, rows: np.ndarray) -> None:
         """Velocity rows ``(m, 7)`` ``t, vx, vy, vz, wx, wy, wz`` (the ``velocity.csv`` layout)."""
         rows = np.asarray(rows, float).reshape(-1, 7)
@@ -283,6 +286,7 @@ class Estimator:
 
     # -- the two steps ---------------------------------------------------------
 
+    @round_to_nearest
     def predict(self, t: float) -> Epoch | None:
         """Propagate the domain to time ``t``; a ``predict`` epoch, or None if unknown."""
         if not self.has_domain or not self.config.use_prediction:
@@ -301,6 +305,7 @@ class Estimator:
             extra=self._integrity() if self.config.fault_policy.relaxed else {},
         )
 
+    @round_to_nearest
     def update(self, t: float, detections: Detections, frame: int | None = None) -> Epoch:
         """Set inversion at an image epoch.
 
@@ -331,6 +336,7 @@ class Estimator:
         """Prior box at ``t`` from the sensor rows (:meth:`SensorRows.prior`)."""
         return self.sensors.prior(t, self.predictor)
 
+    @round_to_nearest
     def domain(self, t: float) -> tuple[np.ndarray, np.ndarray, bool]:
         """The box an image epoch at ``t`` starts from, and whether it is the prior alone.
 
@@ -552,6 +558,7 @@ class Estimator:
             self.predictor.discard_before(keep_from)
 
 
+@round_to_nearest
 def predict_times(t0: float, t1: float, rate: float) -> list[float]:
     """Times ``k / rate`` strictly between ``t0`` and ``t1``."""
     k0 = math.floor(t0 * rate) + 1

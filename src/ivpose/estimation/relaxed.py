@@ -13,7 +13,7 @@ from itertools import combinations
 
 import numpy as np
 
-from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.fpu import round_to_nearest
 from ivpose.model.angles import POSE_DIM
 from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
@@ -26,6 +26,7 @@ from ivpose.sets.subpaving import Subpaving
 RELAXED_EPS_FACTOR = 2.0
 
 
+@round_to_nearest
 def solve_frame_relaxed(
     data: FrameData,
     prior_lo: np.ndarray,
@@ -43,7 +44,6 @@ def solve_frame_relaxed(
     :class:`CtcQFrame` (the compiled hull paver is wired to the strict
     contractor, see docs/robustness.md).
     """
-    ensure_round_to_nearest()
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     x = (prior_lo, prior_hi)
     if q <= 0:
@@ -92,6 +92,7 @@ def _empty_paving() -> Subpaving:
     return Subpaving(np.empty((0, POSE_DIM)), np.empty((0, POSE_DIM)))
 
 
+@round_to_nearest
 def solve_robust_data(
     data: FrameData,
     prior_lo: np.ndarray,
@@ -123,7 +124,6 @@ def solve_robust_data(
     -------
     RobustResult
     """
-    ensure_round_to_nearest()
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     k = data.P.shape[0]
     prior_lo = np.asarray(prior_lo, float)
@@ -170,6 +170,7 @@ def solve_robust_data(
     return RobustResult(_empty_paving(), None, none, None, n_solves)
 
 
+@round_to_nearest
 def solve_frame_robust(
     camera: Camera,
     landmarks_w: np.ndarray,
@@ -215,7 +216,6 @@ def solve_frame_robust(
         the refined domain; ``q = None`` and an empty domain when more than
         ``q_max`` detections would have to be faulty.
     """
-    ensure_round_to_nearest()
     data = FrameData.build(camera, landmarks_w, uv, bounds.pixel, bounds.landmark)
     return solve_robust_data(
         data, prior_lo, prior_hi, q_max=q_max, eps=eps, max_boxes=max_boxes,

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.fpu import round_to_nearest
 from ivpose.sets.contractors import Contractor, CtcBox, CtcIntersection, contract_frame_batch
 from ivpose.sets.relaxed import contract_qrelaxed_batch
 from ivpose.sets.subpaving import Subpaving
@@ -38,6 +38,7 @@ def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray
     return _split_dims(lo, hi, np.asarray(eps, float))
 
 
+@round_to_nearest
 def outer_sivia(
     ctc: Contractor,
     prior_lo: np.ndarray,
@@ -61,7 +62,6 @@ def outer_sivia(
         unsplit (still sound).
     """
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
-    ensure_round_to_nearest()
     work_lo = np.array(prior_lo, float).reshape(1, -1)
     work_hi = np.array(prior_hi, float).reshape(1, -1)
     done_lo, done_hi = [], []
@@ -283,6 +283,7 @@ def _hull_paver_kernel(
     return lo[:n].copy(), hi[:n].copy(), n_ctc, truncated
 
 
+@round_to_nearest
 def hull_paving(
     ctc: Contractor,
     prior_lo: np.ndarray,
@@ -306,7 +307,6 @@ def hull_paving(
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     if not relax >= 1.0:
         raise ValueError(f"relax must be >= 1, got {relax!r}")
-    ensure_round_to_nearest()
     args = ctc.hull_kernel_args()
     if args[0].shape[0] == 0:  # no detection: the prior is the domain
         lo = np.array(prior_lo, float).reshape(1, -1)
@@ -324,6 +324,7 @@ def hull_paving(
     return Subpaving(lo, hi, n_contractions=int(n_ctc), truncated=bool(truncated))
 
 
+@round_to_nearest
 def pave(
     x: tuple[np.ndarray, np.ndarray],
     ctc: Contractor,
