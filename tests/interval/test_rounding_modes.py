@@ -28,7 +28,7 @@ import pytest
 from ivpose.estimation.estimator import EstimatorConfig, run_flight
 from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.estimation.prediction import Predictor, step
-from ivpose.estimation.relaxed import solve_frame_relaxed, solve_frame_robust
+from ivpose.estimation.relaxed import solve_frame_relaxed, solve_frame_robust, solve_guarded
 from ivpose.interval.fpu import (
     FE_TONEAREST,
     ROUNDING_MODES,
@@ -252,6 +252,8 @@ def _results() -> dict[str, np.ndarray]:
     res["isolated"] = inconsistent_detections(data, relaxed)
     robust = solve_frame_robust(d.cam, lm, f.bad, lo, hi, b, q_max=1, eps=COARSE_EPS)
     res["robust_lo"], res["robust_hi"] = robust.paving.lo, robust.paving.hi
+    guarded = solve_guarded(data, lo, hi, q_max=1, eps=COARSE_EPS)
+    res["guarded_lo"], res["guarded_hi"] = guarded.lo, guarded.hi
     pred = Predictor(np.column_stack([d.times, d.vel]), b.velocity, b.angular_rate)
     res["rows_lo"], res["rows_hi"] = pred.rows_lo, pred.rows_hi
     res["prop_lo"], res["prop_hi"] = pred.propagate(box_lo[0], box_hi[0], 0.0, 0.37)
@@ -296,6 +298,7 @@ def test_entry_points_give_the_same_bits_in_every_mode(mode: str) -> None:
         np.testing.assert_array_equal(got[key], value, err_msg=key)
     # the known frame really is solved (the comparison is not between empty sets)
     assert expected["hull_lo"].shape[0] > 0 and expected["robust_lo"].shape[0] > 0
+    assert expected["guarded_lo"] is not None
 
 
 def test_estimator_run_is_the_same_upward() -> None:

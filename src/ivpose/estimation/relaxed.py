@@ -295,6 +295,7 @@ def _leave_out_union(
     return np.min(los, axis=0), np.max(his, axis=0), isolated, n
 
 
+@round_to_nearest
 def solve_guarded(
     data: FrameData,
     prior_lo: np.ndarray,
@@ -332,7 +333,6 @@ def solve_guarded(
     -------
     GuardResult
     """
-    ensure_round_to_nearest()
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     k = data.P.shape[0]
     lo = np.asarray(prior_lo, float)
