@@ -48,11 +48,17 @@ class SimFrame:
     prior_hi: np.ndarray
 
     def solve(
-        self, lo: np.ndarray | None = None, hi: np.ndarray | None = None, mode: str = "hull"
+        self,
+        lo: np.ndarray | None = None,
+        hi: np.ndarray | None = None,
+        mode: str = "hull",
+        **paver: float,
     ) -> Subpaving:
         lo = self.prior_lo if lo is None else lo
         hi = self.prior_hi if hi is None else hi
-        return solve_frame(self.camera, self.landmarks, self.uv, lo, hi, self.bounds, mode=mode)
+        return solve_frame(
+            self.camera, self.landmarks, self.uv, lo, hi, self.bounds, mode=mode, **paver
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -248,11 +254,17 @@ def boundary_samples(
 
 
 def check_frame(
-    rng: np.random.Generator, fr: SimFrame, lo=None, hi=None, n_samples=3000, mode="hull"
+    rng: np.random.Generator,
+    fr: SimFrame,
+    lo=None,
+    hi=None,
+    n_samples=3000,
+    mode="hull",
+    **paver: float,
 ) -> dict:
     lo = fr.prior_lo if lo is None else lo
     hi = fr.prior_hi if hi is None else hi
-    sp = fr.solve(lo, hi, mode)
+    sp = fr.solve(lo, hi, mode, **paver)
     assert not sp.is_empty, "consistent frame proved empty"
     assert contains_many(sp, fr.pose[None])[0], "true pose not in the subpaving"
     h_lo, h_hi = sp.hull()
@@ -340,6 +352,42 @@ def test_soundness_small_prior_random_frames() -> None:
     assert n_feasible > 200 * n_frames
 
 
+@pytest.mark.parametrize(
+    "paver", [{"shave": 4}, {"eps_rel": 0.05}, {"eps_rel": 0.03, "shave": 4}, {"shave": 0}]
+)
+def test_tight_paver_settings_keep_sampled_feasible_poses(paver: dict) -> None:
+    """Shaving and the relative ε never lose a feasible pose (sampled inside and on the boundary).
+
+    Paper and small priors, distorted, tilted and offset cameras; the same
+    sampling check as the default solver's, plus the witness sampler of
+    :mod:`ivpose.evaluation.tightness`, whose extreme search ends on the
+    faces of the feasible set that shaving moves.
+    """
+    from ivpose.evaluation.tightness import FrameProblem, lost, sample_feasible
+
+    rng = np.random.default_rng(1313)
+    n_feasible = 0
+    for i in range(12):
+        fr = random_frame(rng)
+        lo, hi = (fr.prior_lo, fr.prior_hi) if i % 2 else small_prior(rng, fr)
+        try:
+            out = check_frame(rng, fr, lo, hi, n_samples=800, **paver)
+        except AssertionError as exc:
+            raise AssertionError(f"frame {i}: {exc}") from exc
+        n_feasible += out["n_feasible"]
+        sp = fr.solve(lo, hi, **paver)
+        h_lo, h_hi = sp.hull()
+        if not out["bounded"]:
+            continue
+        prob = FrameProblem(
+            fr.camera, fr.landmarks, fr.uv, fr.bounds.pixel, fr.bounds.landmark, lo, hi
+        )
+        q = sample_feasible(prob, h_lo, h_hi, n_uniform=4000, chain_steps=5, seed=i)
+        n_feasible += q.shape[0]
+        assert lost(sp.lo, sp.hi, q) == 0, f"frame {i}: a sampled feasible pose is outside"
+    assert n_feasible > 3000  # the check had teeth
+
+
 def test_hull_paving_hull_equals_outer_sivia_hull() -> None:
     """The hull-directed paver's claim: the hull of OuterSIVIA at the same ε.
 
@@ -350,7 +398,7 @@ def test_hull_paving_hull_equals_outer_sivia_hull() -> None:
     for i in range(16):
         fr = random_frame(rng)
         lo, hi = (fr.prior_lo, fr.prior_hi) if i % 2 else small_prior(rng, fr)
-        h = fr.solve(lo, hi, "hull")
+        h = fr.solve(lo, hi, "hull", shave=0)  # the plain hull paver (no shaving)
         f = fr.solve(lo, hi, "full")
         assert h.n_contractions < f.n_contractions
         (a, b), (a2, b2) = h.hull(), f.hull()

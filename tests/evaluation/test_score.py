@@ -215,3 +215,40 @@ def test_cli_score_bad_input(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["score", str(tmp_path / "ds"), str(tmp_path / "nowhere")])
     assert res.exit_code == 2
     assert "frames.csv line 3: duplicate frame 0" in res.output
+
+
+def test_vectorized_score_matches_per_epoch_scoring() -> None:
+    """The vectorized scorer gives what scoring epoch by epoch (``truth_at``) gives."""
+    from ivpose.estimation.estimator import EstimatorConfig, run_flight
+    from ivpose.evaluation.score import contains
+    from ivpose.sim.simulate import simulate
+
+    ds = simulate("paper", seed=3, duration=4.0)
+    epochs, _ = run_flight(ds, EstimatorConfig())
+    # shift some hulls off the truth so that misses are scored too
+    for e in epochs[::7]:
+        if e.status == "ok" and e.lo is not None:
+            e.lo, e.hi = e.lo + 0.5, e.hi + 0.5
+    sc = score(ds, epochs)
+    hit = {"image": [0, 0], "predict": [0, 0]}
+    missed, err2d = [], []
+    for e in epochs:
+        truth = ds.truth_at(e.t) if e.status == "ok" else None
+        if truth is None:
+            continue
+        assert np.array_equal(truth, ds.truth_at_many(np.array([e.t]))[0])
+        if e.lo is not None:
+            inside = contains(e.lo, e.hi, truth)
+            hit[e.kind][0] += inside
+            hit[e.kind][1] += 1
+            if not inside:
+                missed.append(e.t)
+        if e.kind == "image" and e.estimate is not None:
+            err2d.append(100.0 * np.hypot(*(e.estimate[:2] - truth[:2])))
+    assert sc.containment_rate_image == hit["image"][0] / hit["image"][1]
+    assert sc.containment_rate_predict == hit["predict"][0] / hit["predict"][1]
+    assert sc.not_contained_t == missed and len(missed) > 0
+    assert sc.n_scored == len(err2d)
+    assert sc.err2d_cm == stats(err2d)
+    assert ds.truth_at_many(np.array([-1.0, 1e9])).shape == (2, 6)
+    assert np.isnan(ds.truth_at_many(np.array([-1.0, 1e9]))).all()

@@ -262,3 +262,21 @@ def test_read_refuses_bad_header(written) -> None:
     (out / "epochs.csv").write_text(text)
     with pytest.raises(ResultError, match="epochs.csv line 1: misordered columns"):
         read_results(out)
+
+
+def test_quaternion_closed_form_matches_scipy() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from ivpose.io.results import quaternion_xyzw
+
+    rng = np.random.default_rng(13)
+    angles = rng.uniform(-np.pi, np.pi, (500, 3))
+    angles[:4] = [[0, 0, 0], [np.pi, 0, 0], [0, np.pi / 2, 0], [0.1, -0.2, -np.pi]]
+    for roll, pitch, yaw in angles:
+        q = quaternion_xyzw(roll, pitch, yaw)
+        ref = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat(canonical=True)
+        assert q[3] >= 0.0
+        # q and -q are the same rotation; canonical scipy picks qw >= 0 as well
+        assert np.allclose(q, ref, rtol=0, atol=1e-15) or (
+            abs(q[3]) < 1e-15 and np.allclose(q, -ref, rtol=0, atol=1e-15)
+        ), (roll, pitch, yaw, q, ref)

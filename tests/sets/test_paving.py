@@ -253,3 +253,30 @@ def test_relaxed_hull_paving_is_sound_and_not_tighter() -> None:
     assert np.all(fl[[0, 1, 5]] <= el[[0, 1, 5]]) and np.all(fh[[0, 1, 5]] >= eh[[0, 1, 5]])
     with pytest.raises(ValueError):
         hull_paving(ctc, lo, hi, DEFAULT_EPS, relax=0.5)
+
+
+def test_shaving_and_relative_eps_tighten_the_hull() -> None:
+    """Shaving the extreme boxes and the relative ε narrow the hull; bad settings are refused."""
+    from ivpose.estimation.frame import prior_box
+    from ivpose.model.camera import Camera
+    from ivpose.sets.contractors import CtcFrame, FrameData
+    from ivpose.sets.paving import hull_paving
+
+    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
+    pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])
+    truth = np.array([0.1, -0.2, 1.0, 0.01, -0.02, 0.05])
+    rng = np.random.default_rng(7)
+    uv = cam.project(truth, pts) + rng.uniform(-4.0, 4.0, (5, 2))
+    ctc = CtcFrame(FrameData.build(cam, pts, uv, 4.5, 0.001))
+    lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
+    plain = hull_paving(ctc, lo, hi, DEFAULT_EPS)
+    k = [0, 1, 5]
+    width = (plain.hull()[1] - plain.hull()[0])[k] / DEFAULT_EPS[k]
+    for kw in ({"shave": 4}, {"eps_rel": 0.05}):
+        tight = hull_paving(ctc, lo, hi, DEFAULT_EPS, **kw)
+        assert tight.contains(truth), kw
+        w = (tight.hull()[1] - tight.hull()[0])[k] / DEFAULT_EPS[k]
+        assert w.sum() < width.sum(), kw  # narrower in ε units over x, y, yaw
+    for bad in ({"shave": -1}, {"shave": 1.5}, {"eps_rel": -0.1}, {"shave_frac": 1.0}):
+        with pytest.raises(ValueError):
+            hull_paving(ctc, lo, hi, DEFAULT_EPS, **bad)

@@ -7,15 +7,26 @@ Three parts, each a function that prints a rich table and returns numbers:
 * one frame, ours vs a codac-built solver of the same CSP
   (:func:`ivpose.bench.frame.run_frame_bench`);
 * the whole ``paper`` flight, as a real-time factor with and without
-  prediction, with a profile of where the time goes (:func:`run_flight_bench`).
+  prediction, with a profile of where the time goes (:func:`run_flight_bench`);
+* the whole ``ivpose run`` process (start-up, loading, scoring and writing
+  included) on the ``paper`` and ``distorted`` flights, as real-time factors
+  next to the estimator loop's own (``meta.wall_time_s``), with CPU times
+  (:func:`run_process_bench`).
 """
 
 from __future__ import annotations
 
 import cProfile
 import io
+import json
+import os
 import pstats
+import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
@@ -91,4 +102,85 @@ def run_flight_bench(
         _, text = _profile_top(lambda: run_flight(ds, EstimatorConfig()))
         console.print("[bold]profile (with prediction), top functions by own time:[/bold]")
         console.print(text, markup=False, highlight=False)
+    return rows
+
+
+#: Real-time-factor targets (issue 13): estimator loop, whole process.
+LOOP_TARGET = 100.0
+PROCESS_TARGET = 40.0
+
+
+def pin_to_one_core() -> int | None:
+    """Run this process (and its children) on one core; return it (None if unsupported)."""
+    try:
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError):
+        return None
+    return cpu
+
+
+def _timed_run(args: list[str]) -> tuple[float, float]:
+    """Wall and CPU (user + system) seconds of one child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def run_process_bench(
+    console: Console | None = None,
+    scenarios: tuple[str, ...] = ("paper", "distorted"),
+    seed: int = 0,
+    repeat: int = 2,
+    duration: float | None = None,
+) -> dict:
+    """Whole ``python -m ivpose run`` processes on simulated flights, as real-time factors.
+
+    Each flight is written to a temporary dataset folder; one untimed run
+    loads (or compiles) the Numba cache, then ``repeat`` timed runs; the best
+    is kept. ``loop`` is the estimator loop (``meta.wall_time_s`` of
+    ``summary.json``), ``process`` the whole command (interpreter start-up,
+    imports, loading, warm-up, scoring, writing).
+    """
+    from ivpose.io.dataset import write_dataset
+
+    console = console or Console()
+    rows = {}
+    with tempfile.TemporaryDirectory(prefix="ivpose-bench-") as tmp:
+        for name in scenarios:
+            ds = simulate(name, seed=seed, duration=duration)
+            folder, out = Path(tmp) / name, Path(tmp) / f"{name}-result"
+            write_dataset(folder, ds)
+            args = [sys.executable, "-m", "ivpose", "run", str(folder), "--out", str(out),
+                    "--quiet", "--force"]  # fmt: skip
+            _timed_run(args)  # the Numba cache is loaded (or compiled) once, untimed
+            best = min(_timed_run(args) for _ in range(repeat))
+            meta = json.loads((out / "summary.json").read_text())["meta"]
+            flight_s = float(ds.frame_t[-1] - ds.frame_t[0])
+            rows[name] = {
+                "flight_s": flight_s,
+                "loop_s": float(meta["wall_time_s"]),
+                "loop_rtf": flight_s / float(meta["wall_time_s"]),
+                "process_s": best[0],
+                "process_cpu_s": best[1],
+                "process_rtf": flight_s / best[0],
+                "process_cpu_rtf": flight_s / best[1],
+            }
+    table = Table(title="ivpose run, whole process (python -m ivpose run, best of "
+                  f"{repeat}, warm Numba cache)")  # fmt: skip
+    for col in ("flight", "s", "loop s", "loop ×rt", "vs 100×", "process s", "cpu s",
+                "process ×rt", "cpu ×rt", "vs 40×"):  # fmt: skip
+        table.add_column(col, justify="right")
+    for name, r in rows.items():
+        table.add_row(
+            name, f"{r['flight_s']:.0f}", f"{r['loop_s']:.2f}", f"{r['loop_rtf']:.0f}",
+            f"{r['loop_rtf'] / LOOP_TARGET:.2f}", f"{r['process_s']:.2f}",
+            f"{r['process_cpu_s']:.2f}", f"{r['process_rtf']:.0f}",
+            f"{r['process_cpu_rtf']:.0f}", f"{r['process_rtf'] / PROCESS_TARGET:.2f}",
+        )  # fmt: skip
+    console.print(table)
     return rows

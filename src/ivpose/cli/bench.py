@@ -9,7 +9,9 @@ from ivpose.cli.app import app
 
 @app.command("bench")
 def bench_command(
-    part: str = typer.Option("all", "--part", help="all, interval, frame or flight."),
+    part: str = typer.Option(
+        "all", "--part", help="all, interval, frame, flight, process or tightness."
+    ),
     n_frames: int = typer.Option(20, "--frames", help="Frames for the frame benchmark."),
     duration: float | None = typer.Option(
         None, "--duration", help="Flight benchmark: only the first S seconds."
@@ -19,8 +21,13 @@ def bench_command(
     from rich.console import Console
 
     console = Console(width=max(Console().width, 130))  # wide tables stay readable
-    if part not in ("all", "interval", "frame", "flight"):
-        raise typer.BadParameter("--part must be all, interval, frame or flight")
+    from ivpose.bench.flight import pin_to_one_core
+
+    parts = ("all", "interval", "frame", "flight", "process", "tightness")
+    if part not in parts:
+        raise typer.BadParameter(f"--part must be one of {', '.join(parts)}")
+    cpu = pin_to_one_core()
+    console.print(f"pinned to core {cpu}" if cpu is not None else "not pinned (no affinity)")
     if part in ("all", "interval"):
         from ivpose.bench.interval import run_interval_bench
 
@@ -33,3 +40,11 @@ def bench_command(
         from ivpose.bench.flight import run_flight_bench
 
         run_flight_bench(console, duration=duration)
+    if part in ("all", "process"):
+        from ivpose.bench.flight import run_process_bench
+
+        run_process_bench(console, duration=duration)
+    if part in ("all", "tightness"):
+        from ivpose.bench.tightness import run_tightness_bench
+
+        run_tightness_bench(console, n_frames=n_frames)

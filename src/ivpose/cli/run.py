@@ -51,6 +51,12 @@ def run_command(
     hull_relax: float = typer.Option(
         1.0, "--hull-relax", help="1: exact hull at eps; 2: ~1.3x faster, hulls a few % wider."
     ),
+    eps_rel: float | None = typer.Option(
+        None, "--eps-rel", help="Relative paving precision: min(eps, EPS_REL x hull width)."
+    ),
+    shave: int | None = typer.Option(
+        None, "--shave", help="Slices shaved off each final extreme box per face (0: off)."
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("result folder")),
 ) -> None:
@@ -75,6 +81,8 @@ def run_command(
             fault_policy=fault_policy,
             q_max=q_max,
             hull_relax=hull_relax,
+            **({} if eps_rel is None else {"eps_rel": eps_rel}),
+            **({} if shave is None else {"shave": shave}),
         )
         check_run_size(ds, config)
     except ValueError as exc:
@@ -113,6 +121,8 @@ def run_command(
         "predict_rate_hz": config.predict_rate,
         "eps": config.eps.tolist(),
         "fault_policy": fault_policy,
+        "eps_rel": config.eps_rel,
+        "shave": config.shave,
         "warmup_s": warmup_s,
     }
     try:

@@ -66,7 +66,7 @@ from ivpose.model.flight import Dataset
 from ivpose.model.landmarks import Landmarks
 from ivpose.model.measurements import Detections, SensorRow, VelocityRow
 from ivpose.sets.contractors import Contractor, CtcBox, CtcFrame, FrameData
-from ivpose.sets.paving import DEFAULT_EPS
+from ivpose.sets.paving import DEFAULT_EPS, DEFAULT_EPS_REL, DEFAULT_SHAVE
 from ivpose.sets.subpaving import Subpaving
 
 
@@ -132,6 +132,12 @@ class EstimatorConfig:
         Paver setting traded for speed (see :func:`ivpose.sets.paving.pave`):
         1 = the exact OuterSIVIA hull at ε (default), 2 = about 1.3x faster
         with hulls a few percent wider.
+    eps_rel : float
+        Relative precision of the hull paver: each bisected coordinate is
+        refined to ``min(eps, eps_rel · hull width)`` (0: off).
+    shave : int
+        Slices shaved off each face's final extreme box (0: off); see
+        :func:`ivpose.sets.paving.hull_paving` and docs/solver.md.
     """
 
     eps: np.ndarray = field(default_factory=lambda: DEFAULT_EPS.copy())
@@ -143,10 +149,17 @@ class EstimatorConfig:
     q_max: int = 2
     isolate: bool = False
     hull_relax: float = 1.0
+    eps_rel: float = DEFAULT_EPS_REL
+    shave: int = DEFAULT_SHAVE
 
     def __post_init__(self) -> None:
         if not self.hull_relax >= 1.0:
             raise ValueError("hull_relax must be >= 1")
+        if not (0.0 <= self.eps_rel < 1.0):
+            raise ValueError("eps_rel must be in [0, 1)")
+        if int(self.shave) != self.shave or self.shave < 0:
+            raise ValueError("shave must be an integer >= 0")
+        self.shave = int(self.shave)
         self.eps = np.asarray(self.eps, float).reshape(6)
         try:
             self.fault_policy = FaultPolicy(self.fault_policy)
@@ -415,7 +428,9 @@ class Estimator:
         if np.any(lo > hi):
             return EMPTY_PAVING
         cfg = self.config
-        return solve_frame_data(ctc, lo, hi, cfg.eps, cfg.max_boxes, cfg.hull_relax)
+        return solve_frame_data(
+            ctc, lo, hi, cfg.eps, cfg.max_boxes, cfg.hull_relax, cfg.eps_rel, cfg.shave
+        )
 
     # -- relaxed policies (docs/robustness.md) ---------------------------------
 

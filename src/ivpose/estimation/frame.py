@@ -8,7 +8,7 @@ from ivpose.interval.fpu import ensure_round_to_nearest
 from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import Contractor, CtcFrame, FrameData
-from ivpose.sets.paving import DEFAULT_EPS, pave
+from ivpose.sets.paving import DEFAULT_EPS, DEFAULT_EPS_REL, DEFAULT_SHAVE, pave
 from ivpose.sets.subpaving import Subpaving
 
 #: Fixpoint threshold of the frame contractor (relative shrink per sweep).
@@ -50,6 +50,8 @@ def solve_frame(
     mode: str = "hull",
     contract_attitude: bool = False,
     hull_relax: float = 1.0,
+    eps_rel: float = DEFAULT_EPS_REL,
+    shave: int = DEFAULT_SHAVE,
 ) -> Subpaving:
     """Outer subpaving of all poses consistent with one frame's detections.
 
@@ -73,6 +75,9 @@ def solve_frame(
         With ``mode="hull"``: settle a hull direction once the extreme box is
         within ``hull_relax·ε`` across it (1 = exact OuterSIVIA hull; see
         :func:`~ivpose.sets.paving.hull_paving`).
+    eps_rel, shave : float, int
+        With ``mode="hull"``: relative precision and shaving of the extreme
+        boxes (:func:`~ivpose.sets.paving.hull_paving`).
     contract_attitude : bool
         Also contract roll and pitch with the image constraints (see
         :class:`~ivpose.sets.contractors.CtcFrame`).
@@ -94,7 +99,10 @@ def solve_frame(
         raise ValueError(f"mode must be 'hull' or 'full', got {mode!r}")
     eps = DEFAULT_EPS if eps is None else eps
     x = (prior_lo, prior_hi)
-    return pave(x, ctc, eps, hull=mode == "hull", max_boxes=max_boxes, relax=hull_relax)
+    return pave(
+        x, ctc, eps, hull=mode == "hull", max_boxes=max_boxes, relax=hull_relax,
+        eps_rel=eps_rel, shave=shave,
+    )  # fmt: skip
 
 
 def solve_frame_data(
@@ -104,6 +112,8 @@ def solve_frame_data(
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
     hull_relax: float = 1.0,
+    eps_rel: float = DEFAULT_EPS_REL,
+    shave: int = DEFAULT_SHAVE,
 ) -> Subpaving:
     """The hull-directed paving of one image's contractor (the estimator's call).
 
@@ -113,4 +123,7 @@ def solve_frame_data(
     """
     ensure_round_to_nearest()
     eps = DEFAULT_EPS if eps is None else eps
-    return pave((prior_lo, prior_hi), ctc, eps, max_boxes=max_boxes, relax=hull_relax)
+    return pave(
+        (prior_lo, prior_hi), ctc, eps, max_boxes=max_boxes, relax=hull_relax,
+        eps_rel=eps_rel, shave=shave,
+    )  # fmt: skip

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ivpose.io.dataset import json_ready
-from ivpose.model.angles import AXES, angle_contained, wrap_angle
+from ivpose.model.angles import AXES, angle_contained, pose_contained, wrap_angle
 
 if TYPE_CHECKING:  # pragma: no cover
     from rich.console import Console
@@ -162,21 +162,33 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
     has_truth = dataset.groundtruth is not None
     hits = {"image": [0, 0], "predict": [0, 0]}
     missed: list[float] = []
-    err2d, yaw = [], []
-    for e in epochs if has_truth else []:
-        truth = dataset.truth_at(e.t) if e.status == "ok" else None
-        if truth is None:
-            continue
-        if e.lo is not None and e.hi is not None:
-            inside = contains(np.asarray(e.lo, float), np.asarray(e.hi, float), truth)
-            hits[e.kind][0] += int(inside)
-            hits[e.kind][1] += 1
-            if not inside:
-                missed.append(float(e.t))
-        if e.kind == "image" and e.estimate is not None:
-            est = np.asarray(e.estimate, float)
-            err2d.append(100.0 * float(np.hypot(*(est[:2] - truth[:2]))))
-            yaw.append(float(np.degrees(abs(wrap_angle(est[5] - truth[5])))))
+    err2d: np.ndarray | list = []
+    yaw: np.ndarray | list = []
+    ok = [e for e in epochs if e.status == "ok"] if has_truth else []
+    if ok:
+        # one vectorized pass over all epochs (the truth interpolated at all times at once)
+        t = np.array([e.t for e in ok], float)
+        truth = dataset.truth_at_many(t)
+        known = ~np.isnan(truth[:, 0])
+        is_image = np.array([e.kind == "image" for e in ok])
+        hulled = np.array([e.lo is not None and e.hi is not None for e in ok])
+        nan6 = np.full(6, np.nan)
+        lo = np.array([nan6 if e.lo is None else np.asarray(e.lo, float) for e in ok])
+        hi = np.array([nan6 if e.hi is None else np.asarray(e.hi, float) for e in ok])
+        scored = known & hulled
+        inside = np.zeros(len(ok), dtype=bool)
+        inside[scored] = pose_contained(lo[scored], hi[scored], truth[scored])
+        for kind, mask in (("image", is_image), ("predict", ~is_image)):
+            hits[kind] = [int((inside & scored & mask).sum()), int((scored & mask).sum())]
+        missed = [float(x) for x in t[scored & ~inside]]
+        with_est = known & is_image & np.array([e.estimate is not None for e in ok])
+        est = np.array(
+            [np.asarray(e.estimate, float) for e, w in zip(ok, with_est, strict=True) if w]
+        )
+        est = est.reshape(-1, 6)
+        d = est - truth[with_est]
+        err2d = 100.0 * np.hypot(d[:, 0], d[:, 1])
+        yaw = np.degrees(np.abs(wrap_angle(d[:, 5])))
     n_hit = hits["image"][0] + hits["predict"][0]
     n_all = hits["image"][1] + hits["predict"][1]
     return Score(

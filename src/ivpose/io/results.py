@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ivpose.io.dataset import (
     DatasetError,
@@ -134,8 +133,26 @@ def _row(e: Epoch, t_text: str, extra_cols: list[str]) -> list[str]:
 
 
 def quaternion_xyzw(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Unit quaternion ``(qx, qy, qz, qw)`` of ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    return Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat()
+    """Unit quaternion ``(qx, qy, qz, qw)`` of ``Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    The product ``qz(yaw) qy(pitch) qx(roll)`` of the three axis quaternions,
+    written out by hand (six sines and cosines) rather than through
+    ``scipy.spatial.transform``, whose import alone costs about a second at
+    every ``ivpose run``. Same sign convention as scipy's ``as_quat``
+    (``qw >= 0``); tested against it.
+    """
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    q = np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )
+    return -q if q[3] < 0.0 else q
 
 
 def _tum_line(t_text: str, est: np.ndarray) -> str:

@@ -118,14 +118,27 @@ class Dataset:
         Angles are unwrapped before interpolating and wrapped to ``[-pi, pi)``
         after. ``None`` without ground truth or outside its time range.
         """
+        pose = self.truth_at_many(np.array([t], float))
+        return None if pose is None or np.isnan(pose[0, 0]) else pose[0]
+
+    def truth_at_many(self, t: np.ndarray) -> np.ndarray | None:
+        """Ground-truth poses ``(n, 6)`` at the times ``t`` ``(n,)``, as :meth:`truth_at`.
+
+        One interpolation per coordinate over all the times at once; rows
+        outside the ground truth's time range are NaN. ``None`` without
+        ground truth.
+        """
         gt = self.groundtruth
-        if gt is None or len(gt) == 0 or not gt[0, 0] <= t <= gt[-1, 0]:
+        if gt is None or len(gt) == 0:
             return None
         if self._truth_cache is None or self._truth_cache[0] is not gt:
             unwrapped = gt.copy()
             unwrapped[:, 4:] = np.unwrap(gt[:, 4:], axis=0)
             self._truth_cache = (gt, unwrapped)
         u = self._truth_cache[1]
-        pose = np.array([np.interp(t, u[:, 0], u[:, c]) for c in range(1, 7)])
-        pose[3:] = wrap_angle(pose[3:])
+        t = np.asarray(t, float).reshape(-1)
+        pose = np.column_stack([np.interp(t, u[:, 0], u[:, c]) for c in range(1, 7)])
+        pose = pose.reshape(-1, 6)
+        pose[:, 3:] = wrap_angle(pose[:, 3:])
+        pose[~((gt[0, 0] <= t) & (t <= gt[-1, 0]))] = np.nan
         return pose

@@ -31,6 +31,11 @@ from ivpose.sets.subpaving import Subpaving
 DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
 YAW = 5
 UNBOUNDED_YAW_SPLIT = np.pi / 2
+#: Width fraction of the slice that the hull paver's shaving tests on a face.
+SHAVE_FRAC = 0.25
+#: Hull paver defaults (docs/solver.md, "Hull tightness"): relative precision, shaves per face.
+DEFAULT_EPS_REL = 0.0
+DEFAULT_SHAVE = 4
 
 
 def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray:
@@ -201,6 +206,9 @@ def _hull_paver_kernel(
     relax,
     q,
     inner_sweeps,
+    eps_rel,
+    shave,
+    shave_frac,
 ):
     """Refine, one box at a time, the box that is extreme in some hull direction.
 
@@ -211,6 +219,16 @@ def _hull_paver_kernel(
     unsplit: the pool stays an outer subpaving of the feasible set (every
     feasible point is in some box), and its hull is the one OuterSIVIA would
     give at the same ε, at a fraction of the contractions.
+
+    ``eps_rel > 0``: the precision of coordinate k is
+    ``min(eps[k], eps_rel · W_k)``, with ``W_k`` the current hull width
+    (recomputed every round, so it tightens as the hull does). ``shave > 0``:
+    once a direction's extreme box is final, up to ``shave`` slices of
+    ``shave_frac`` of its width on that face are contracted; an empty slice
+    moves the face inward (3B consistency on the boxes that define the hull),
+    a non-empty one gives its contracted bound. Both only remove points that
+    the contractor proves infeasible. With ``eps_rel = 0, shave = 0`` this is
+    the plain hull paver.
     """
     dim = prior_lo.shape[0]
     cap = max_boxes + 2
@@ -229,19 +247,70 @@ def _hull_paver_kernel(
     final[0] = _split_dim(lo[0], hi[0], eps) < 0
     truncated = False
     eps_dir = eps.copy()
+    # shaves done per box and direction (only final boxes are shaved, never bisected)
+    shaved = np.zeros((cap, 2 * dim), dtype=np.int64)
+    eps_now = eps.copy()
     while True:
         progressed = False
+        if eps_rel > 0.0:
+            changed = False
+            for c in range(dim):
+                if math.isinf(eps[c]):
+                    continue
+                w = hi[:n, c].max() - lo[:n, c].min()
+                e = eps[c] if math.isinf(w) else min(eps[c], eps_rel * w)
+                if e < eps_now[c]:
+                    eps_now[c] = e
+                    changed = True
+            if changed:
+                for i in range(n):
+                    final[i] = _split_dim(lo[i], hi[i], eps_now) < 0
         for k in range(dim):
             if math.isinf(eps[k]):
                 continue
             for side in range(2):
-                j = _extreme_box(lo, hi, final, n, k, side, eps)
-                if j < 0 or final[j]:
+                j = _extreme_box(lo, hi, final, n, k, side, eps_now)
+                if j < 0:
+                    continue
+                if final[j]:
+                    d = 2 * k + side
+                    if shaved[j, d] >= shave or n + 1 >= cap:
+                        continue
+                    w = hi[j, k] - lo[j, k]
+                    cut = lo[j, k] + shave_frac * w if side == 0 else hi[j, k] - shave_frac * w
+                    if not (w > 0.0 and lo[j, k] < cut < hi[j, k]):
+                        shaved[j, d] = shave
+                        continue
+                    # the outer slice of box j on this face, contracted in the spare slot n
+                    lo[n] = lo[j]
+                    hi[n] = hi[j]
+                    if side == 0:
+                        hi[n, k] = cut
+                    else:
+                        lo[n, k] = cut
+                    ok = _contract_row(
+                        lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
+                        inner_sweeps,
+                    )  # fmt: skip
+                    n_ctc += 1
+                    if not ok:  # no feasible point in the slice: the face moves to the cut
+                        if side == 0:
+                            lo[j, k] = cut
+                        else:
+                            hi[j, k] = cut
+                        shaved[j, d] += 1
+                    else:  # every feasible point of box j is beyond the slice's bound
+                        if side == 0:
+                            lo[j, k] = max(lo[j, k], lo[n, k])
+                        else:
+                            hi[j, k] = min(hi[j, k], hi[n, k])
+                        shaved[j, d] = shave
+                    progressed = True
                     continue
                 # the direction is settled when the extreme box is narrower than ε
                 # in k and than relax·ε in the other coordinates
                 for c in range(dim):
-                    eps_dir[c] = eps[c] if c == k else eps[c] * relax
+                    eps_dir[c] = eps_now[c] if c == k else eps_now[c] * relax
                 s = _split_dim(lo[j], hi[j], eps_dir)
                 if s < 0:
                     continue
@@ -263,11 +332,12 @@ def _hull_paver_kernel(
                     inner_sweeps,
                 )  # fmt: skip
                 n_ctc += 2
-                final[n] = ok2 and _split_dim(lo[n], hi[n], eps) < 0
+                final[n] = ok2 and _split_dim(lo[n], hi[n], eps_now) < 0
+                shaved[n] = 0
                 if ok2:
                     n += 1
                 if ok:
-                    final[j] = _split_dim(lo[j], hi[j], eps) < 0
+                    final[j] = _split_dim(lo[j], hi[j], eps_now) < 0
                 else:
                     # remove j: move the last box into its slot
                     n -= 1
@@ -275,6 +345,7 @@ def _hull_paver_kernel(
                         lo[j] = lo[n]
                         hi[j] = hi[n]
                         final[j] = final[n]
+                        shaved[j] = shaved[n]
                     if n == 0:
                         return lo[:0], hi[:0], n_ctc, False
                 progressed = True
@@ -290,6 +361,9 @@ def hull_paving(
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
     relax: float = 1.0,
+    eps_rel: float = 0.0,
+    shave: int = 0,
+    shave_frac: float = SHAVE_FRAC,
 ) -> Subpaving:
     """Outer subpaving refined only where it decides the hull (compiled fast path).
 
@@ -302,10 +376,21 @@ def hull_paving(
     narrower than ε along that direction and than ``relax·ε`` across it:
     fewer splits, a slightly wider hull, still an outer subpaving (measured
     on the paper flight with relax = 2: 1.3x faster, widths x/y/yaw +3/+6/+7 %).
+
+    Tighter hulls (see ``docs/solver.md``, "Hull tightness"): ``eps_rel > 0``
+    refines each coordinate to ``min(ε_k, eps_rel · hull width_k)``;
+    ``shave > 0`` shaves the final extreme boxes (up to ``shave`` slices of
+    ``shave_frac`` of their width per face). Both keep every feasible point.
     """
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
     if not relax >= 1.0:
         raise ValueError(f"relax must be >= 1, got {relax!r}")
+    if not (eps_rel >= 0.0 and math.isfinite(eps_rel)):
+        raise ValueError(f"eps_rel must be a finite number >= 0, got {eps_rel!r}")
+    if int(shave) != shave or shave < 0:
+        raise ValueError(f"shave must be an integer >= 0, got {shave!r}")
+    if not 0.0 < shave_frac < 1.0:
+        raise ValueError(f"shave_frac must be in (0, 1), got {shave_frac!r}")
     ensure_round_to_nearest()
     args = ctc.hull_kernel_args()
     if args[0].shape[0] == 0:  # no detection: the prior is the domain
@@ -320,6 +405,9 @@ def hull_paving(
         *args[:9],
         float(relax),
         *args[9:],
+        float(eps_rel),
+        int(shave),
+        float(shave_frac),
     )
     return Subpaving(lo, hi, n_contractions=int(n_ctc), truncated=bool(truncated))
 
@@ -332,6 +420,8 @@ def pave(
     hull: bool = True,
     max_boxes: int = 20000,
     relax: float = 1.0,
+    eps_rel: float = 0.0,
+    shave: int = 0,
 ) -> Subpaving:
     """Outer subpaving of the set of ``ctc`` inside the box ``x = (lo, hi)``.
 
@@ -354,9 +444,10 @@ def pave(
     ctc : Contractor
     eps : ndarray, optional
         Precision per coordinate (``inf``: never bisect); :data:`DEFAULT_EPS`.
-    hull, max_boxes, relax
+    hull, max_boxes, relax, eps_rel, shave
         As above; ``max_boxes`` bounds the contractions (sound truncation),
-        ``relax`` is the hull paver's setting (:func:`hull_paving`).
+        ``relax``, ``eps_rel`` and ``shave`` are the hull paver's settings
+        (:func:`hull_paving`; OuterSIVIA ignores them).
     """
     lo = np.array(x[0], float)
     hi = np.array(x[1], float)
@@ -374,5 +465,5 @@ def pave(
         return Subpaving(lo.reshape(1, -1), hi.reshape(1, -1))
     core = rest[0] if len(rest) == 1 else CtcIntersection(rest)
     if hull and hasattr(core, "hull_kernel_args"):
-        return hull_paving(core, lo, hi, eps, max_boxes, relax=relax)
+        return hull_paving(core, lo, hi, eps, max_boxes, relax=relax, eps_rel=eps_rel, shave=shave)
     return outer_sivia(core, lo, hi, eps, max_boxes)
