@@ -58,7 +58,8 @@ from ivpose.estimation.relaxed import (
     solve_robust_data,
 )
 from ivpose.estimation.sensors import SensorRows
-from ivpose.model.angles import TWO_PI, intersect_boxes, recentre_box
+from ivpose.interval.fpu import round_to_nearest
+from ivpose.model.angles import intersect_boxes, recentre_box, wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.epoch import Epoch, EpochKind, EpochStatus
@@ -178,7 +179,7 @@ def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
         return None
     est = 0.5 * (lo + hi)
-    est[3:] = (est[3:] + math.pi) % TWO_PI - math.pi
+    est[3:] = wrap_angle(est[3:])
     return est
 
 
@@ -223,6 +224,7 @@ class Estimator:
 
     # -- measurements in ---------------------------------------------------------
 
+    @round_to_nearest
     def add(self, *rows: SensorRow) -> None:
         """Sensor rows as they arrive (each kind in increasing time order)."""
         for row in rows:
@@ -231,6 +233,7 @@ class Estimator:
             else:
                 self.sensors.add(row)
 
+    @round_to_nearest
     def add_velocity(self, rows: np.ndarray) -> None:
         """Velocity rows ``(m, 7)`` ``t, vx, vy, vz, wx, wy, wz`` (the ``velocity.csv`` layout)."""
         rows = np.asarray(rows, float).reshape(-1, 7)
@@ -257,6 +260,7 @@ class Estimator:
 
     # -- the two steps ---------------------------------------------------------
 
+    @round_to_nearest
     def predict(self, t: float) -> Epoch | None:
         """Propagate the domain to time ``t``; a ``predict`` epoch, or None if unknown."""
         if not self.has_domain or not self.config.use_prediction:
@@ -275,6 +279,7 @@ class Estimator:
             extra=self._integrity() if self.config.fault_policy.relaxed else {},
         )
 
+    @round_to_nearest
     def update(self, t: float, detections: Detections, frame: int | None = None) -> Epoch:
         """Set inversion at an image epoch.
 
@@ -303,6 +308,7 @@ class Estimator:
         """Prior box at ``t`` from the sensor rows (:meth:`SensorRows.prior`)."""
         return self.sensors.prior(t, self.predictor)
 
+    @round_to_nearest
     def domain(self, t: float) -> tuple[np.ndarray, np.ndarray, bool]:
         """The box an image epoch at ``t`` starts from, and whether it is the prior alone.
 
@@ -479,6 +485,7 @@ class Estimator:
             self.predictor.discard_before(keep_from)
 
 
+@round_to_nearest
 def predict_times(t0: float, t1: float, rate: float) -> list[float]:
     """Times ``k / rate`` strictly between ``t0`` and ``t1``."""
     k0 = math.floor(t0 * rate) + 1

@@ -32,6 +32,15 @@ import yaml
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.flight import Dataset
+from ivpose.model.markers import (
+    CORNER_ID_FACTOR,
+    DICTIONARIES,
+    N_CORNERS,
+    Marker,
+    MarkerSet,
+    corner_id,
+    marker_axes,
+)
 from ivpose.model.measurements import latest_row
 
 FORMAT = "ivpose-dataset/1"
@@ -73,7 +82,7 @@ DATASET_FILES = (
     "groundtruth.csv",
 )
 
-_KNOWN_KEYS = ("format", "name", "camera", "landmarks", "bounds")
+_KNOWN_KEYS = ("format", "name", "camera", "landmarks", "bounds", "markers")
 
 
 class DatasetError(ValueError):
@@ -360,8 +369,21 @@ def _matrix(value: Any, key: str, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def _parse_camera(cam: Any) -> Camera:
-    """The ``camera`` section."""
+def parse_camera(cam: Any) -> Camera:
+    """The ``camera`` section of ``dataset.yaml`` as a :class:`~ivpose.model.camera.Camera`.
+
+    Parameters
+    ----------
+    cam : Any
+        The section as loaded from YAML (a mapping with ``width``, ``height``,
+        ``fx``, ``fy``, ``cx``, ``cy``, optional ``distortion`` and
+        ``T_robot_camera``).
+
+    Raises
+    ------
+    DatasetError
+        Naming the key (``dataset.yaml key 'camera.fx': ...``) and the problem.
+    """
     if not isinstance(cam, dict):
         raise _yaml_error("camera", "must be a mapping")
     size = {k: _integer(_get(cam, k, "camera"), f"camera.{k}") for k in ("width", "height")}
@@ -381,8 +403,21 @@ def _parse_camera(cam: Any) -> Camera:
         raise _yaml_error(f"{key}.rotation", str(exc)) from None
 
 
-def _parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The ``landmarks`` list: unique integer ids and finite positions."""
+def parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The ``landmarks`` list of ``dataset.yaml``: unique integer ids and finite positions.
+
+    Returns
+    -------
+    ids : ndarray
+        ``(L,)`` int64 landmark ids, in file order.
+    positions : ndarray
+        ``(L, 3)`` world positions.
+
+    Raises
+    ------
+    DatasetError
+        Naming the key (``landmarks[3].id``, ...) and the problem.
+    """
     if not isinstance(items, list):
         raise _yaml_error("landmarks", "must be a list of {id, x, y, z}")
     ids: list[int] = []
@@ -397,8 +432,15 @@ def _parse_landmarks(items: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ids, np.int64), np.array(pos, float).reshape(-1, 3)
 
 
-def _parse_bounds(section: Any) -> Bounds:
-    """The ``bounds`` section: every bound present, finite and non-negative."""
+def parse_bounds(section: Any) -> Bounds:
+    """The ``bounds`` section of ``dataset.yaml``: every bound present, finite, non-negative.
+
+    Raises
+    ------
+    DatasetError
+        Naming the key (``bounds.pixel``, ...) and the problem; also for a zero
+        bound that no real sensor meets.
+    """
     if not isinstance(section, dict):
         raise _yaml_error("bounds", "must be a mapping")
     values = {}
@@ -413,8 +455,93 @@ def _parse_bounds(section: Any) -> Bounds:
     return Bounds(**values)
 
 
-def _read_yaml(path: Path) -> dict:
-    """Safe-load ``dataset.yaml`` into a mapping."""
+def _vector(item: Any, name: str, key: str) -> np.ndarray:
+    """A 3-vector ``item[name]`` of finite numbers."""
+    return _matrix(_get(item, name, key), f"{key}.{name}", (3,))
+
+
+def _dictionary(value: Any) -> str:
+    """A known ``cv2.aruco`` dictionary name (exact spelling)."""
+    name = str(value)
+    if name in DICTIONARIES:
+        return name
+    close = [k for k in DICTIONARIES if k.lower() == name.lower()]
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    raise _yaml_error(
+        "markers.dictionary",
+        f"unknown dictionary {value!r}: {hint}known are the cv2.aruco predefined "
+        f"dictionaries {', '.join(DICTIONARIES)}",
+    )
+
+
+def _parse_markers(section: Any, bounds: Bounds, point_ids: np.ndarray) -> MarkerSet:
+    """The ``markers`` extension: dictionary, side, geometry bound, unique ids, poses.
+
+    The corner landmark ids (``1000 * id + k``) may not clash with a point
+    landmark id, and ``bounds.landmark`` must cover ``geometry_bound``.
+    """
+    if not isinstance(section, dict):
+        raise _yaml_error("markers", "must be a mapping {dictionary, side, geometry_bound, items}")
+    dictionary = _dictionary(_get(section, "dictionary", "markers"))
+    side = _number(_get(section, "side", "markers"), "markers.side")
+    if not side > 0:
+        raise _yaml_error("markers.side", f"{side!r} must be positive (metres)")
+    key = "markers.geometry_bound"
+    geometry = _number(_get(section, "geometry_bound", "markers"), key, minimum=0)
+    if geometry > bounds.landmark:
+        raise _yaml_error(
+            key,
+            f"{geometry!r} is larger than bounds.landmark ({bounds.landmark!r}): the marker "
+            "corners are landmarks known to ± bounds.landmark, which must cover the marker "
+            f"geometry error: raise bounds.landmark to at least {geometry!r}",
+        )
+    items = _get(section, "items", "markers")
+    if not isinstance(items, list):
+        raise _yaml_error("markers.items", "must be a list of {id, centre, normal, up}")
+    n_ids = DICTIONARIES[dictionary]
+    points = {int(i): j for j, i in enumerate(point_ids.tolist())}
+    first: dict[int, int] = {}
+    markers = []
+    for j, item in enumerate(items):
+        key = f"markers.items[{j}]"
+        mid = _integer(_get(item, "id", key), f"{key}.id")
+        if not 0 <= mid < n_ids:
+            raise _yaml_error(
+                f"{key}.id", f"marker id {mid} is not in {dictionary} (ids 0..{n_ids - 1})"
+            )
+        if mid in first:
+            raise _yaml_error(
+                f"{key}.id", f"duplicate marker id {mid} (first at markers.items[{first[mid]}])"
+            )
+        first[mid] = j
+        for k in range(N_CORNERS):
+            if corner_id(mid, k) in points:
+                raise _yaml_error(
+                    f"{key}.id",
+                    f"the corner landmark ids of marker {mid} ({corner_id(mid, 0)}.."
+                    f"{corner_id(mid, N_CORNERS - 1)}) clash with landmark id "
+                    f"{corner_id(mid, k)} (landmarks[{points[corner_id(mid, k)]}]): point "
+                    f"landmark ids must avoid {CORNER_ID_FACTOR} * marker id + 0..3",
+                )
+        centre, normal, up = (_vector(item, c, key) for c in ("centre", "normal", "up"))
+        try:
+            marker_axes(normal, up)
+        except ValueError as exc:
+            which = "normal" if not np.any(normal) else "up"
+            raise _yaml_error(f"{key}.{which}", str(exc)) from None
+        markers.append(Marker(mid, centre, normal, up))
+    return MarkerSet(dictionary, side, geometry, tuple(markers))
+
+
+def read_yaml(path: Path) -> dict:
+    """Safe-load a ``dataset.yaml`` (or a file of the same layout) into a mapping.
+
+    Raises
+    ------
+    DatasetError
+        Missing or unreadable file, malformed YAML (with its line), or a top
+        level that is not a mapping; messages say ``dataset.yaml``.
+    """
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -497,7 +624,9 @@ def _detections(
         if int(fr[k]) not in index:
             raise table.error(k, f"frame {fr[k]} is not in frames.csv")
         if int(lid[k]) not in known:
-            raise table.error(k, f"unknown landmark id {lid[k]} (not in dataset.yaml landmarks)")
+            raise table.error(
+                k, f"unknown landmark id {lid[k]} (not in dataset.yaml landmarks or marker corners)"
+            )
         rows[index[int(fr[k])]].append(k)
     out = []
     for ks in rows:
@@ -543,13 +672,18 @@ def _format_check(doc: dict) -> None:
         raise _yaml_error("format", f"is {fmt!r}, expected {FORMAT!r}")
 
 
-def load_dataset(path: str | os.PathLike) -> Dataset:
+def load_dataset(path: str | os.PathLike, *, require_detections: bool = True) -> Dataset:
     """Read and validate a dataset folder.
 
     Parameters
     ----------
     path : path-like
         The dataset folder.
+    require_detections : bool
+        ``False`` accepts a folder without ``detections.csv`` (a dataset with
+        images whose detections ``ivpose track`` has yet to write); every
+        frame then has no detection. A ``detections.csv`` that is there is
+        always validated.
 
     Returns
     -------
@@ -564,14 +698,27 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     folder = Path(path)
     if not folder.is_dir():
         raise DatasetError(f"{folder}: dataset folder not found")
-    doc = _read_yaml(folder / "dataset.yaml")
+    doc = read_yaml(folder / "dataset.yaml")
     _format_check(doc)
     name = str(doc.get("name") if doc.get("name") is not None else folder.name)
-    camera = _parse_camera(_get(doc, "camera", ""))
-    landmark_ids, landmarks = _parse_landmarks(_get(doc, "landmarks", ""))
-    bounds = _parse_bounds(_get(doc, "bounds", ""))
+    camera = parse_camera(_get(doc, "camera", ""))
+    landmark_ids, landmarks = parse_landmarks(_get(doc, "landmarks", ""))
+    bounds = parse_bounds(_get(doc, "bounds", ""))
+    markers = None
+    if doc.get("markers") is not None:  # compatible extension: corners become landmarks
+        markers = _parse_markers(doc["markers"], bounds, landmark_ids)
+        landmark_ids = np.concatenate([landmark_ids, markers.corner_ids()])
+        landmarks = np.concatenate([landmarks, markers.corner_points()])
     frame_t, frame_ids, frame_text, frames = _frames(folder)
-    detections = _detections(folder, frame_ids, landmark_ids, camera, bounds.pixel)
+    if (folder / "detections.csv").exists():
+        detections = _detections(folder, frame_ids, landmark_ids, camera, bounds.pixel)
+    elif require_detections:
+        raise DatasetError(
+            f"detections.csv: file is missing ({folder / 'detections.csv'}); "
+            "for a dataset with images, 'ivpose track' writes it"
+        )
+    else:
+        detections = [(np.zeros(0, np.int64), np.zeros((0, 2))) for _ in frame_ids]
     attitude, att_table = _time_series(folder, "attitude.csv", ATTITUDE)
     _check_attitude_units(att_table, attitude, bounds.attitude)
     altitude, alt_table = _time_series(folder, "altitude.csv", ALTITUDE)
@@ -598,6 +745,7 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
         groundtruth=groundtruth,
         extras=extras,
         frame_t_text=frame_text,
+        markers=markers,
     )
 
 
@@ -650,8 +798,45 @@ def _series_text(header: Sequence[str], data: np.ndarray) -> str:
     return "\n".join([",".join(header), *body]) + "\n"
 
 
+def _point_landmarks(ds: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """The landmarks written to ``landmarks:`` (marker corners are derived on reading)."""
+    ids = np.asarray(ds.landmark_ids, np.int64)
+    points = np.asarray(ds.landmarks, float).reshape(-1, 3)
+    if ds.markers is None:
+        return ids, points
+    pairs = zip(ds.markers.corner_ids().tolist(), ds.markers.corner_points(), strict=True)
+    corners = dict(pairs)
+    keep = np.array([int(i) not in corners for i in ids], bool)
+    for i, p in zip(ids[~keep].tolist(), points[~keep], strict=True):
+        if not np.array_equal(p, corners[i]):
+            raise DatasetError(
+                f"dataset.yaml: landmark {i} is a corner of marker {i // CORNER_ID_FACTOR} but "
+                "its position differs from the one the markers section gives"
+            )
+    return ids[keep], points[keep]
+
+
+def _markers_doc(markers: MarkerSet) -> dict:
+    """The ``markers:`` section (floats as they were read: ``repr`` round trip)."""
+    return {
+        "dictionary": markers.dictionary,
+        "side": float(markers.side),
+        "geometry_bound": float(markers.geometry_bound),
+        "items": [
+            {
+                "id": int(m.id),
+                "centre": np.asarray(m.centre, float).tolist(),
+                "normal": np.asarray(m.normal, float).tolist(),
+                "up": np.asarray(m.up, float).tolist(),
+            }
+            for m in markers.markers
+        ],
+    }
+
+
 def _yaml_text(ds: Dataset) -> str:
     cam = ds.camera
+    point_ids, points = _point_landmarks(ds)
     doc = {
         "format": FORMAT,
         "name": ds.name,
@@ -667,10 +852,12 @@ def _yaml_text(ds: Dataset) -> str:
         },
         "landmarks": [
             {"id": int(i), "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
-            for i, p in zip(ds.landmark_ids, ds.landmarks, strict=True)
+            for i, p in zip(point_ids, points, strict=True)
         ],
         "bounds": {f.name: float(getattr(ds.bounds, f.name)) for f in fields(Bounds)},
     }
+    if ds.markers is not None:
+        doc["markers"] = _markers_doc(ds.markers)
     clash = set(ds.extras) & set(_KNOWN_KEYS)
     if clash:
         raise DatasetError(f"dataset.yaml: extras may not redefine spec keys {sorted(clash)}")
@@ -681,8 +868,8 @@ def _yaml_text(ds: Dataset) -> str:
         raise DatasetError(f"dataset.yaml: extras cannot be written as YAML ({exc})") from None
 
 
-def _dataset_texts(ds: Dataset) -> dict[str, str]:
-    """Every file of the dataset folder, as text."""
+def _dataset_texts(ds: Dataset, detections: bool = True) -> dict[str, str]:
+    """Every file of the dataset folder, as text (``detections.csv`` only if ``detections``)."""
     frame_rows = [[ds.frame_text(i), str(int(f))] for i, f in enumerate(ds.frame_ids)]
     det_rows = []
     for fid, (lids, uv) in zip(ds.frame_ids, ds.detections, strict=True):
@@ -698,6 +885,8 @@ def _dataset_texts(ds: Dataset) -> dict[str, str]:
     }
     if ds.groundtruth is not None:
         texts["groundtruth.csv"] = _series_text(GROUNDTRUTH, ds.groundtruth)
+    if not detections:
+        del texts["detections.csv"]
     return texts
 
 
@@ -736,15 +925,27 @@ def write_folder(
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def write_dataset(ds: Dataset, path: str | os.PathLike) -> None:
+def write_dataset(ds: Dataset, path: str | os.PathLike, *, detections: bool = True) -> None:
     """Write ``ds`` as a dataset folder (validated by reading it back).
+
+    Parameters
+    ----------
+    ds : Dataset
+    path : path-like
+    detections : bool
+        ``False`` writes no ``detections.csv`` (and removes a stale one): a
+        dataset whose detections are still to be tracked from its images.
 
     Raises
     ------
     DatasetError
         If the dataset does not satisfy the format; nothing is written then.
     """
-    write_folder(path, _dataset_texts(ds), DATASET_FILES, validate=load_dataset)
+
+    def validate(folder: Path) -> Dataset:
+        return load_dataset(folder, require_detections=detections)
+
+    write_folder(path, _dataset_texts(ds, detections), DATASET_FILES, validate=validate)
 
 
 def write_detections(ds: Dataset, folder: str | os.PathLike) -> Path:

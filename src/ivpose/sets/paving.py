@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.fpu import round_to_nearest
 from ivpose.sets.contractors import Contractor, CtcBox, CtcIntersection, contract_frame_batch
 from ivpose.sets.relaxed import contract_qrelaxed_batch
 from ivpose.sets.subpaving import Subpaving
@@ -43,6 +43,7 @@ def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray
     return _split_dims(lo, hi, np.asarray(eps, float))
 
 
+@round_to_nearest
 def outer_sivia(
     ctc: Contractor,
     prior_lo: np.ndarray,
@@ -66,7 +67,6 @@ def outer_sivia(
         unsplit (still sound).
     """
     eps = DEFAULT_EPS if eps is None else np.asarray(eps, float)
-    ensure_round_to_nearest()
     work_lo = np.array(prior_lo, float).reshape(1, -1)
     work_hi = np.array(prior_hi, float).reshape(1, -1)
     done_lo, done_hi = [], []
@@ -354,6 +354,7 @@ def _hull_paver_kernel(
     return lo[:n].copy(), hi[:n].copy(), n_ctc, truncated
 
 
+@round_to_nearest
 def hull_paving(
     ctc: Contractor,
     prior_lo: np.ndarray,
@@ -391,7 +392,6 @@ def hull_paving(
         raise ValueError(f"shave must be an integer >= 0, got {shave!r}")
     if not 0.0 < shave_frac < 1.0:
         raise ValueError(f"shave_frac must be in (0, 1), got {shave_frac!r}")
-    ensure_round_to_nearest()
     args = ctc.hull_kernel_args()
     if args[0].shape[0] == 0:  # no detection: the prior is the domain
         lo = np.array(prior_lo, float).reshape(1, -1)
@@ -412,6 +412,7 @@ def hull_paving(
     return Subpaving(lo, hi, n_contractions=int(n_ctc), truncated=bool(truncated))
 
 
+@round_to_nearest
 def pave(
     x: tuple[np.ndarray, np.ndarray],
     ctc: Contractor,

@@ -68,7 +68,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.fpu import round_to_nearest
 from ivpose.sets.contractors import (
     Contractor,
     FrameData,
@@ -343,6 +343,7 @@ class CtcQFrame(Contractor):
             self.contract_attitude, self.q, self.inner_sweeps,
         )  # fmt: skip
 
+    @round_to_nearest
     def __call__(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         d = self.data
         if d.P.shape[0] == 0:
@@ -367,7 +368,6 @@ def inconsistent_detections(
     detection j alone gives the empty set. An empty subpaving isolates
     nothing (there is no retained domain to contradict).
     """
-    ensure_round_to_nearest()
     k = data.P.shape[0]
     if paving.is_empty or k == 0:
         return np.zeros(k, dtype=bool)
