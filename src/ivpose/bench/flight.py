@@ -154,7 +154,7 @@ def run_process_bench(
         for name in scenarios:
             ds = simulate(name, seed=seed, duration=duration)
             folder, out = Path(tmp) / name, Path(tmp) / f"{name}-result"
-            write_dataset(folder, ds)
+            write_dataset(ds, folder)
             args = [sys.executable, "-m", "ivpose", "run", str(folder), "--out", str(out),
                     "--quiet", "--force"]  # fmt: skip
             _timed_run(args)  # the Numba cache is loaded (or compiled) once, untimed
