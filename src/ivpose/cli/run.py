@@ -66,6 +66,12 @@ def run_command(
             "the centre goes to centre_* columns) or centre (the domain's centre).",
         ),
     ] = Estimate.HYBRID,
+    eps_rel: float | None = typer.Option(
+        None, "--eps-rel", help="Relative paving precision: min(eps, EPS_REL x hull width)."
+    ),
+    shave: int | None = typer.Option(
+        None, "--shave", help="Slices shaved off each final extreme box per face (0: off)."
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("result folder")),
 ) -> None:
@@ -91,6 +97,8 @@ def run_command(
             fault_policy=fault_policy,
             q_max=q_max,
             hull_relax=hull_relax,
+            **({} if eps_rel is None else {"eps_rel": eps_rel}),
+            **({} if shave is None else {"shave": shave}),
         )
         check_run_size(ds, config)
     except ValueError as exc:
@@ -139,6 +147,8 @@ def run_command(
         "fault_policy": fault_policy,
         "estimate": str(estimate),
         "hybrid_wall_s": hybrid_s,
+        "eps_rel": config.eps_rel,
+        "shave": config.shave,
         "warmup_s": warmup_s,
     }
     try:
