@@ -54,25 +54,13 @@ from __future__ import annotations
 
 import functools
 import math
-from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
 from ..camera import Camera
 from ..contractors import distortion_terms, monotone_radius
-from ..interval.core import (
-    add,
-    div,
-    iabs,
-    intersect,
-    mul,
-    neg,
-    scale,
-    sqr,
-    sqrt,
-    sub,
-)
+from ..interval.core import add, div, iabs, intersect, mul, neg, scale, sqr, sqrt, sub
 from ..interval.fpu import ensure_round_to_nearest
 from ..interval.rounding import (
     add_down,
@@ -89,25 +77,43 @@ INF = math.inf
 
 #: Cells of the per-lens radius table of step 1.
 _RADIUS_CELLS = 512
-#: Bisections of edge segments per side of the hull (step 3).
+#: Pops of the best-first search over edge segments, per side of the hull (step 3).
 _SIDE_BUDGET = 64
 #: Sub-boxes of the pixel box contracted per detection in step 4.
 _NODE_BUDGET = 256
 #: Half-width of the ε box around a Newton point, relative to ``max(1, |x|)``.
 _EPS_BOX = 1e-13
 
-# Layout of the lens constant array ``L`` (see _lens_constants).
+# Small vectors are tuples (passed by value: Numba refcounts every array
+# argument of a call, which cost more than the arithmetic here).
+# A box is (a_lo, a_hi, b_lo, b_hi), empty when a_lo > a_hi or b_lo > b_hi.
+_EMPTY = (INF, -INF, INF, -INF)
+# The lens tuple ``L`` (see _lens_constants).
 _K1, _K2, _P1, _P2, _K3 = 0, 1, 2, 3, 4
 _RMAX, _RMAX2_LO, _RMAX2_HI = 5, 6, 7
-_3K3, _6P1, _6P2 = 8, 10, 12  # interval constants: (lo, hi) at i, i + 1
-_CA, _CB, _CT = 14, 15, 16
+_3K3, _6P1, _6P2, _6K3 = 8, 10, 12, 14  # interval constants: (lo, hi) at i, i + 1
+_CA, _CB, _CT = 16, 17, 18
+# ``J``: the interval Jacobian (J11, J12 = J21, J22: lo, hi each) of D over a box.
+# ``CM``: a preconditioner C (c11, c12, c21, c22) and M = I - C A (M11, M12, M21,
+# M22: lo, hi each) for an interval matrix A; see _precondition.
+_CM_NONE = (0.0,) * 12
+# Per-node caches of step 3 (rows of the float array ``cache`` / entries of
+# the int array ``state``, 0 = not computed): corner enclosures (rows 0-3,
+# state 1 found / -1 none), each edge's preimage box and Jacobian (rows 4-7
+# and 8-11, state 4-7: 1 / -1 none), zeros of G per edge (rows 12-15, state
+# 8-11, see _critical_zeros).
+_C_CORNER, _C_EDGE, _C_EDGE_J, _C_ZERO = 0, 4, 8, 12
+_S_CORNER, _S_EDGE, _S_ZERO = 0, 4, 8
+# Edge segments of the best-first search: rows of ``items``.
+_I_V, _I_BOUND, _I_STATE, _I_EDGE = 8, 9, 10, 11
+_OPEN, _FINAL, _SPLIT = 0.0, 1.0, 2.0  # to try the zeros of G, exact, to bisect
 
 
 @njit(cache=True, error_model="numpy")
 def _lens_constants(dist, r_max):
-    """Outward-rounded constants of the lens used by every kernel below."""
+    """Outward-rounded constants of the lens used by every kernel below (array)."""
     k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    L = np.empty(17)
+    L = np.empty(19)
     L[_K1], L[_K2], L[_P1], L[_P2], L[_K3] = k1, k2, p1, p2, k3
     L[_RMAX] = r_max
     L[_RMAX2_LO] = mul_down(r_max, r_max)
@@ -115,6 +121,7 @@ def _lens_constants(dist, r_max):
     L[_3K3], L[_3K3 + 1] = scale(k3, 3.0, 3.0)
     L[_6P1], L[_6P1 + 1] = scale(p1, 6.0, 6.0)
     L[_6P2], L[_6P2 + 1] = scale(p2, 6.0, 6.0)
+    L[_6K3], L[_6K3 + 1] = scale(k3, 6.0, 6.0)
     # |ta| <= (|p1| + 3 |p2|) s and |tb| <= (3 |p1| + |p2|) s since |2ab| <= s, s + 2a² <= 3s
     ca = add_up(abs(p1), mul_up(3.0, abs(p2)))
     cb = add_up(mul_up(3.0, abs(p1)), abs(p2))
@@ -124,44 +131,8 @@ def _lens_constants(dist, r_max):
     return L
 
 
-#: Work space of one call (allocated once per batch, reused for every box):
-#: ``stack`` (sub-boxes of step 4: distorted box, start box), ``items``
-#: (edge segments of step 3: segment, preimage box, varying coordinate,
-#: bound, final flag), ``prow`` (one item), ``corners``/``cstate`` (cached
-#: corner enclosures of the current node: box, 1 found / -1 none / 0 not yet),
-#: ``msign`` (monotonicity signs over the node), ``W``/``W2`` (Krawczyk data,
-#: see :func:`_krawczyk`) and 4-vectors.
-_Work = namedtuple(
-    "_Work",
-    "stack items prow corners cstate msign W W2 P X K Z H Q S Y",
-)
-
-
-@njit(cache=True, error_model="numpy")
-def _new_work():
-    v = np.empty
-    return _Work(
-        v((_NODE_BUDGET + 2, 8)),
-        v((2 * _SIDE_BUDGET + 8, 11)),
-        v(11),
-        v((4, 4)),
-        np.zeros(4, dtype=np.int64),
-        np.zeros((2, 2), dtype=np.int64),
-        v(17),
-        v(17),
-        v(4),
-        v(4),
-        v(4),
-        v(4),
-        v(4),
-        v(4),
-        v(4),
-        v(4),
-    )
-
-
 # ---------------------------------------------------------------------------
-# The lens map, its Jacobian, in interval and in point arithmetic
+# The lens map, its derivatives, in interval and in point arithmetic
 # ---------------------------------------------------------------------------
 
 
@@ -177,8 +148,18 @@ def _radial(sl, sh, L):
 
 
 @njit(cache=True, error_model="numpy")
-def _forward(al, ah, bl, bh, L):
-    """Interval ``D([a], [b])``."""
+def _drad(sl, sh, L):
+    """Interval ``rad'(s) = k1 + s (2 k2 + 3 k3 s)``."""
+    tl, th = mul(L[_3K3], L[_3K3 + 1], sl, sh)
+    tl, th = add(tl, th, 2.0 * L[_K2], 2.0 * L[_K2])
+    tl, th = mul(tl, th, sl, sh)
+    return add(tl, th, L[_K1], L[_K1])
+
+
+@njit(cache=True, error_model="numpy")
+def _forward(X, L):
+    """Interval ``D(X)``, a box."""
+    al, ah, bl, bh = X
     radl, radh, tal, tah, tbl, tbh = distortion_terms(
         al, ah, bl, bh, L[_K1], L[_K2], L[_P1], L[_P2], L[_K3]
     )
@@ -190,24 +171,20 @@ def _forward(al, ah, bl, bh, L):
 
 
 @njit(cache=True, error_model="numpy")
-def _jacobian(al, ah, bl, bh, L):
-    """Interval Jacobian of ``D`` over a box: ``J11, J12 (= J21), J22``.
+def _jacobian(X, L):
+    """Interval Jacobian ``J`` of ``D`` over a box.
 
     ``J11 = rad + 2 a² rad' + 2 p1 b + 6 p2 a``,
-    ``J12 = 2 a b rad' + 2 p1 a + 2 p2 b``,
-    ``J22 = rad + 2 b² rad' + 6 p1 b + 2 p2 a``, with ``rad' = d rad / d s``.
+    ``J12 = J21 = 2 a b rad' + 2 p1 a + 2 p2 b``,
+    ``J22 = rad + 2 b² rad' + 6 p1 b + 2 p2 a``.
     """
+    al, ah, bl, bh = X
     a2l, a2h = sqr(al, ah)
     b2l, b2h = sqr(bl, bh)
     sl, sh = add(a2l, a2h, b2l, b2h)
     radl, radh = _radial(sl, sh, L)
-    # rad' = k1 + s (2 k2 + 3 k3 s)
-    tl, th = mul(L[_3K3], L[_3K3 + 1], sl, sh)
-    tl, th = add(tl, th, 2.0 * L[_K2], 2.0 * L[_K2])
-    tl, th = mul(tl, th, sl, sh)
-    drl, drh = add(tl, th, L[_K1], L[_K1])
+    drl, drh = _drad(sl, sh, L)
     p1, p2 = L[_P1], L[_P2]
-    # J11
     tl, th = mul(a2l, a2h, drl, drh)
     tl, th = scale(2.0, tl, th)
     j11l, j11h = add(radl, radh, tl, th)
@@ -215,7 +192,6 @@ def _jacobian(al, ah, bl, bh, L):
     j11l, j11h = add(j11l, j11h, tl, th)
     tl, th = mul(L[_6P2], L[_6P2 + 1], al, ah)
     j11l, j11h = add(j11l, j11h, tl, th)
-    # J22
     tl, th = mul(b2l, b2h, drl, drh)
     tl, th = scale(2.0, tl, th)
     j22l, j22h = add(radl, radh, tl, th)
@@ -223,7 +199,6 @@ def _jacobian(al, ah, bl, bh, L):
     j22l, j22h = add(j22l, j22h, tl, th)
     tl, th = scale(2.0 * p2, al, ah)
     j22l, j22h = add(j22l, j22h, tl, th)
-    # J12
     tl, th = mul(al, ah, bl, bh)
     tl, th = mul(tl, th, drl, drh)
     j12l, j12h = scale(2.0, tl, th)
@@ -232,6 +207,37 @@ def _jacobian(al, ah, bl, bh, L):
     tl, th = scale(2.0 * p2, bl, bh)
     j12l, j12h = add(j12l, j12h, tl, th)
     return j11l, j11h, j12l, j12h, j22l, j22h
+
+
+@njit(cache=True, error_model="numpy")
+def _grad_j12(X, L):
+    """Interval gradient of ``J12`` over a box.
+
+    ``∂/∂a = 2 b rad' + 4 a² b rad'' + 2 p1``, ``∂/∂b = 2 a rad' + 4 a b² rad'' + 2 p2``,
+    ``rad'' = 2 k2 + 6 k3 s``.
+    """
+    al, ah, bl, bh = X
+    a2l, a2h = sqr(al, ah)
+    b2l, b2h = sqr(bl, bh)
+    sl, sh = add(a2l, a2h, b2l, b2h)
+    drl, drh = _drad(sl, sh, L)
+    tl, th = mul(L[_6K3], L[_6K3 + 1], sl, sh)
+    ddl, ddh = add(tl, th, 2.0 * L[_K2], 2.0 * L[_K2])
+    abl, abh = mul(al, ah, bl, bh)
+    ql, qh = mul(abl, abh, ddl, ddh)  # a b rad''
+    tl, th = mul(bl, bh, drl, drh)
+    tl, th = scale(2.0, tl, th)
+    ul, uh = mul(ql, qh, al, ah)
+    ul, uh = scale(4.0, ul, uh)
+    tl, th = add(tl, th, ul, uh)
+    gal, gah = add(tl, th, 2.0 * L[_P1], 2.0 * L[_P1])
+    tl, th = mul(al, ah, drl, drh)
+    tl, th = scale(2.0, tl, th)
+    ul, uh = mul(ql, qh, bl, bh)
+    ul, uh = scale(4.0, ul, uh)
+    tl, th = add(tl, th, ul, uh)
+    gbl, gbh = add(tl, th, 2.0 * L[_P2], 2.0 * L[_P2])
+    return gal, gah, gbl, gbh
 
 
 @njit(cache=True, error_model="numpy")
@@ -258,118 +264,36 @@ def _jacobian_point(a, b, L):
     return j11, j12, j22
 
 
+@njit(cache=True, error_model="numpy")
+def _grad_j12_point(a, b, L):
+    """Gradient of ``J12`` at a point, in floating point (preconditioner only)."""
+    k1, k2, k3 = L[_K1], L[_K2], L[_K3]
+    s = a * a + b * b
+    drad = k1 + s * (2.0 * k2 + 3.0 * k3 * s)
+    dd = 2.0 * k2 + 6.0 * k3 * s
+    ga = 2.0 * b * drad + 4.0 * a * a * b * dd + 2.0 * L[_P1]
+    gb = 2.0 * a * drad + 4.0 * a * b * b * dd + 2.0 * L[_P2]
+    return ga, gb
+
+
 # ---------------------------------------------------------------------------
-# Contractors of a box X of (a, b) for a box P of distorted coordinates
+# Boxes and the Krawczyk operator
 # ---------------------------------------------------------------------------
 
 
 @njit(cache=True, error_model="numpy")
-def _mag(lo, hi):
-    return max(abs(lo), abs(hi))
-
-
-@njit(cache=True, error_model="numpy")
-def _krawczyk_with(X, P, L, W, K):
-    """``K = x̃ - C (D(x̃) - P) + M (X - x̃)`` with ``C``, ``M ⊇ I - C J(X)`` given in ``W``.
-
-    Every solution in ``X`` of ``D(x) ∈ P`` is in ``K`` when ``M`` was computed
-    over a box containing ``X`` (mean value theorem, row by row).
-    """
-    xa = min(max(0.5 * X[0] + 0.5 * X[1], X[0]), X[1])
-    xb = min(max(0.5 * X[2] + 0.5 * X[3], X[2]), X[3])
-    c11, c12, c22 = W[6], W[7], W[8]
-    dal, dah, dbl, dbh = _forward(xa, xa, xb, xb, L)
-    fal, fah = sub(dal, dah, P[0], P[1])
-    fbl, fbh = sub(dbl, dbh, P[2], P[3])
-    dal, dah = sub(X[0], X[1], xa, xa)
-    dbl, dbh = sub(X[2], X[3], xb, xb)
-    tl, th = scale(c11, fal, fah)
-    ul, uh = scale(c12, fbl, fbh)
-    tl, th = add(tl, th, ul, uh)
-    kl, kh = sub(xa, xa, tl, th)
-    tl, th = mul(W[9], W[10], dal, dah)
-    kl, kh = add(kl, kh, tl, th)
-    tl, th = mul(W[11], W[12], dbl, dbh)
-    K[0], K[1] = add(kl, kh, tl, th)
-    tl, th = scale(c12, fal, fah)
-    ul, uh = scale(c22, fbl, fbh)
-    tl, th = add(tl, th, ul, uh)
-    kl, kh = sub(xb, xb, tl, th)
-    tl, th = mul(W[13], W[14], dal, dah)
-    kl, kh = add(kl, kh, tl, th)
-    tl, th = mul(W[15], W[16], dbl, dbh)
-    K[2], K[3] = add(kl, kh, tl, th)
-
-
-@njit(cache=True, error_model="numpy")
-def _krawczyk(X, P, L, K, W):
-    """Krawczyk operator: ``K`` (4,) encloses every solution in ``X`` of ``D(x) ∈ P``.
-
-    ``W`` (17,) receives ``J(X)`` (intervals J11, J12, J22), the
-    preconditioner ``C ≈ J(x̃)⁻¹`` (c11, c12, c22; symmetric like ``J``) and
-    ``M = I - C J(X)`` (intervals M11, M12, M21, M22). Returns an upper bound
-    of ``‖M‖∞`` (``inf`` when no preconditioner could be formed; ``K`` is then
-    ``X``). A bound below 1 proves every matrix of ``J(X)`` regular.
-    """
-    xa = min(max(0.5 * X[0] + 0.5 * X[1], X[0]), X[1])
-    xb = min(max(0.5 * X[2] + 0.5 * X[3], X[2]), X[3])
-    j11, j12, j22 = _jacobian_point(xa, xb, L)
-    det = j11 * j22 - j12 * j12
-    if not (abs(det) > 1e-300) or not math.isfinite(det):
-        K[:] = X
-        return INF
-    c11, c12, c22 = j22 / det, -j12 / det, j11 / det  # any C is sound, a good one is tight
-    J11l, J11h, J12l, J12h, J22l, J22h = _jacobian(X[0], X[1], X[2], X[3], L)
-    W[0], W[1], W[2], W[3], W[4], W[5] = J11l, J11h, J12l, J12h, J22l, J22h
-    W[6], W[7], W[8] = c11, c12, c22
-    tl, th = scale(c11, J11l, J11h)
-    ul, uh = scale(c12, J12l, J12h)
-    tl, th = add(tl, th, ul, uh)
-    W[9], W[10] = sub(1.0, 1.0, tl, th)
-    tl, th = scale(c11, J12l, J12h)
-    ul, uh = scale(c12, J22l, J22h)
-    tl, th = add(tl, th, ul, uh)
-    W[11], W[12] = neg(tl, th)
-    tl, th = scale(c12, J11l, J11h)
-    ul, uh = scale(c22, J12l, J12h)
-    tl, th = add(tl, th, ul, uh)
-    W[13], W[14] = neg(tl, th)
-    tl, th = scale(c12, J12l, J12h)
-    ul, uh = scale(c22, J22l, J22h)
-    tl, th = add(tl, th, ul, uh)
-    W[15], W[16] = sub(1.0, 1.0, tl, th)
-    _krawczyk_with(X, P, L, W, K)
-    n1 = add_up(_mag(W[9], W[10]), _mag(W[11], W[12]))
-    n2 = add_up(_mag(W[13], W[14]), _mag(W[15], W[16]))
-    return max(n1, n2)
-
-
-@njit(cache=True, error_model="numpy")
-def _intersect_into(X, K):
-    """``X ∩= K``; False if empty."""
-    X[0], X[1] = intersect(X[0], X[1], K[0], K[1])
-    X[2], X[3] = intersect(X[2], X[3], K[2], K[3])
+def _is_box(X):
     return X[0] <= X[1] and X[2] <= X[3]
 
 
 @njit(cache=True, error_model="numpy")
-def _fixed_point(X, P, L):
-    """One step of ``a ∈ (Pa - ta) / rad``, ``b ∈ (Pb - tb) / rad`` and the disk; False if empty."""
-    radl, radh, tal, tah, tbl, tbh = distortion_terms(
-        X[0], X[1], X[2], X[3], L[_K1], L[_K2], L[_P1], L[_P2], L[_K3]
-    )
-    nl, nh = sub(P[0], P[1], tal, tah)
-    nl, nh = div(nl, nh, radl, radh)
-    al, ah = intersect(X[0], X[1], nl, nh)
-    nl, nh = sub(P[2], P[3], tbl, tbh)
-    nl, nh = div(nl, nh, radl, radh)
-    bl, bh = intersect(X[2], X[3], nl, nh)
-    X[0], X[1], X[2], X[3] = al, ah, bl, bh
+def _meet(X, K):
+    """``X ∩ K`` (``_EMPTY`` if empty)."""
+    al, ah = intersect(X[0], X[1], K[0], K[1])
+    bl, bh = intersect(X[2], X[3], K[2], K[3])
     if not (al <= ah and bl <= bh):
-        return False
-    a2l, _ = sqr(al, ah)
-    b2l, _ = sqr(bl, bh)
-    return not (add_down(a2l, b2l) > L[_RMAX2_HI])
+        return _EMPTY
+    return al, ah, bl, bh
 
 
 @njit(cache=True, error_model="numpy")
@@ -378,267 +302,122 @@ def _width(X):
 
 
 @njit(cache=True, error_model="numpy")
-def _contract(X, P, L, K, W, msign):
-    """Fixed-point then Krawczyk contraction of ``X`` (``X`` empty: ``X[0] > X[1]``).
-
-    Returns the regularity bound of the last Krawczyk step; ``W`` holds that
-    step's ``J``, ``C`` and ``M``, computed over a box that contains the
-    returned ``X``. Krawczyk stops at a fixpoint, or as soon as step 3 can
-    use the node (regular, inside the open disk, every monotonicity sign
-    known: the box then only serves to prove these).
-    """
-    for _ in range(8):
-        w0 = _width(X)
-        if not _fixed_point(X, P, L):
-            X[0], X[1] = INF, -INF
-            return INF
-        if _width(X) > 0.8 * w0:
-            break
-    norm = INF
-    for _ in range(8):
-        w0 = _width(X)
-        norm = _krawczyk(X, P, L, K, W)
-        if not _intersect_into(X, K):
-            X[0], X[1] = INF, -INF
-            return INF
-        if _width(X) > 0.98 * w0:
-            break
-        if norm < 1.0 and _node_signs(W, msign) != 0 and _in_open_disk(X, L):
-            if msign[0, 0] != 0 and msign[0, 1] != 0 and msign[1, 1] != 0:
-                break
-    return norm
-
-
-@njit(cache=True, error_model="numpy")
-def _node_signs(W, msign):
-    """Sign of ``det J`` over the box of ``W`` (0: unknown); fills ``msign`` (see _adj_sign)."""
-    pl, ph = mul(W[0], W[1], W[4], W[5])
-    ql, qh = sqr(W[2], W[3])
-    dl, dh = sub(pl, ph, ql, qh)
-    sgn = 1 if dl > 0.0 else (-1 if dh < 0.0 else 0)
-    for c in range(2):
-        for v in range(2):
-            msign[c, v] = _adj_sign(c, v, W[0], W[1], W[2], W[3], W[4], W[5], sgn) if sgn else 0
-    return sgn
-
-
-@njit(cache=True, error_model="numpy")
-def _in_open_disk(X, L):
-    _, a2h = sqr(X[0], X[1])
-    _, b2h = sqr(X[2], X[3])
-    return add_up(a2h, b2h) < L[_RMAX2_LO]
-
-
-@njit(cache=True, error_model="numpy")
-def _newton(pa, pb, xa, xb, L):
-    """Floating-point Newton iteration for ``D(x) = (pa, pb)`` (a guess, not a bound)."""
-    for _ in range(8):
-        da, db = _forward_point(xa, xb, L)
-        ra, rb = da - pa, db - pb
-        j11, j12, j22 = _jacobian_point(xa, xb, L)
-        det = j11 * j22 - j12 * j12
-        if det == 0.0 or not math.isfinite(det):
-            break
-        sa = (j22 * ra - j12 * rb) / det
-        sb = (j11 * rb - j12 * ra) / det
-        xa -= sa
-        xb -= sb
-        if abs(sa) + abs(sb) <= 1e-15 * (abs(xa) + abs(xb)):
-            break
+def _mid(X):
+    xa = min(max(0.5 * X[0] + 0.5 * X[1], X[0]), X[1])
+    xb = min(max(0.5 * X[2] + 0.5 * X[3], X[2]), X[3])
     return xa, xb
 
 
 @njit(cache=True, error_model="numpy")
-def _point_enclosure(pa, pb, Y, L, W, Z, K, W2, Q):
-    """Enclosure ``Z`` of the preimage in ``Y`` of the point ``(pa, pb)``; False if none.
-
-    ``W`` holds ``C`` and ``M ⊇ I - C J(X)`` for a box ``X ⊇ Y`` with
-    ``‖M‖∞ < 1``: ``C`` is regular and ``D`` is injective on ``X``. A box
-    ``X_ε ⊆ Y`` around a Newton point with ``K(X_ε) ⊆ X_ε`` then holds a
-    solution (Brouwer), the only one in ``X``, so ``K(X_ε)`` encloses the
-    preimage. When that test fails, Krawczyk is iterated from ``Y`` (``W2``,
-    ``Q`` work space).
-    """
-    Q[0], Q[1], Q[2], Q[3] = pa, pa, pb, pb
-    xa, xb = _newton(pa, pb, 0.5 * (Y[0] + Y[1]), 0.5 * (Y[2] + Y[3]), L)
-    if math.isfinite(xa) and math.isfinite(xb):
-        d = _EPS_BOX * max(1.0, abs(xa), abs(xb))
-        Z[0], Z[1] = intersect(Y[0], Y[1], xa - d, xa + d)
-        Z[2], Z[3] = intersect(Y[2], Y[3], xb - d, xb + d)
-        if Z[0] <= Z[1] and Z[2] <= Z[3]:
-            _krawczyk_with(Z, Q, L, W, K)
-            if Z[0] <= K[0] and K[1] <= Z[1] and Z[2] <= K[2] and K[3] <= Z[3]:
-                Z[:] = K
-                return True
-    Z[:] = Y
-    for _ in range(12):
-        w0 = _width(Z)
-        _krawczyk(Z, Q, L, K, W2)
-        if not _intersect_into(Z, K):
-            return False
-        if _width(Z) > 0.98 * w0:
-            break
-    return True
-
-
-# ---------------------------------------------------------------------------
-# Step 3: the hull from the preimages of the edges of P
-# ---------------------------------------------------------------------------
+def _mag(lo, hi):
+    return max(abs(lo), abs(hi))
 
 
 @njit(cache=True, error_model="numpy")
-def _adj_sign(c, v, j11l, j11h, j12l, j12h, j22l, j22h, sgn):
-    """Sign (+1, -1, 0 unknown) of ``d x_c / d P_v = adj(J)[c, v] / det J`` over a box.
+def _precondition(g11, g12, g21, g22, a11l, a11h, a12l, a12h, a21l, a21h, a22l, a22h):
+    """``(‖M‖∞ bound, CM)``: ``C = G⁻¹`` for a point matrix ``G``, ``M = I - C A``.
 
-    ``adj(J) = [[J22, -J12], [-J12, J11]]``; ``sgn`` is the sign of ``det J``.
+    Any ``C`` is sound; ``C ≈ A(x̃)⁻¹`` makes ``K`` tight. A bound below 1
+    proves ``C`` and every matrix of ``A`` regular. ``(inf, _CM_NONE)`` when
+    ``G`` is singular.
     """
-    if c != v:
-        el, eh = -j12h, -j12l
-    elif c == 0:
-        el, eh = j22l, j22h
+    det = g11 * g22 - g12 * g21
+    if not (abs(det) > 1e-300) or not math.isfinite(det):
+        return INF, _CM_NONE
+    c11, c12, c21, c22 = g22 / det, -g12 / det, -g21 / det, g11 / det
+    tl, th = add(*scale(c11, a11l, a11h), *scale(c12, a21l, a21h))
+    m11l, m11h = sub(1.0, 1.0, tl, th)
+    tl, th = add(*scale(c11, a12l, a12h), *scale(c12, a22l, a22h))
+    m12l, m12h = neg(tl, th)
+    tl, th = add(*scale(c21, a11l, a11h), *scale(c22, a21l, a21h))
+    m21l, m21h = neg(tl, th)
+    tl, th = add(*scale(c21, a12l, a12h), *scale(c22, a22l, a22h))
+    m22l, m22h = sub(1.0, 1.0, tl, th)
+    n1 = add_up(_mag(m11l, m11h), _mag(m12l, m12h))
+    n2 = add_up(_mag(m21l, m21h), _mag(m22l, m22h))
+    cm = (c11, c12, c21, c22, m11l, m11h, m12l, m12h, m21l, m21h, m22l, m22h)
+    return max(n1, n2), cm
+
+
+@njit(cache=True, error_model="numpy")
+def _krawczyk_apply(X, xa, xb, f1l, f1h, f2l, f2h, CM):
+    """``K = x̃ - C f(x̃) + M (X - x̃)`` for ``f(x̃) ∈ [f1] × [f2]``.
+
+    Every zero of ``f`` in ``X`` is in ``K`` when ``M ⊇ I - C A`` for an
+    interval matrix ``A`` that holds the Jacobian of ``f`` over a box
+    containing ``X`` (mean value theorem, row by row).
+    """
+    dal, dah = sub(X[0], X[1], xa, xa)
+    dbl, dbh = sub(X[2], X[3], xb, xb)
+    tl, th = add(*scale(CM[0], f1l, f1h), *scale(CM[1], f2l, f2h))
+    kl, kh = sub(xa, xa, tl, th)
+    kl, kh = add(kl, kh, *mul(CM[4], CM[5], dal, dah))
+    kal, kah = add(kl, kh, *mul(CM[6], CM[7], dbl, dbh))
+    tl, th = add(*scale(CM[2], f1l, f1h), *scale(CM[3], f2l, f2h))
+    kl, kh = sub(xb, xb, tl, th)
+    kl, kh = add(kl, kh, *mul(CM[8], CM[9], dal, dah))
+    kbl, kbh = add(kl, kh, *mul(CM[10], CM[11], dbl, dbh))
+    return kal, kah, kbl, kbh
+
+
+@njit(cache=True, error_model="numpy")
+def _krawczyk_with(X, P, L, CM):
+    """``K`` for ``D(x) ∈ P`` over ``X`` with a ``CM`` computed over a box ``⊇ X``."""
+    xa, xb = _mid(X)
+    dal, dah, dbl, dbh = _forward((xa, xa, xb, xb), L)
+    fal, fah = sub(dal, dah, P[0], P[1])
+    fbl, fbh = sub(dbl, dbh, P[2], P[3])
+    return _krawczyk_apply(X, xa, xb, fal, fah, fbl, fbh, CM)
+
+
+@njit(cache=True, error_model="numpy")
+def _krawczyk(X, P, L):
+    """Krawczyk operator for ``D(x) ∈ P``: ``(‖M‖∞ bound, K, J(X), CM)``.
+
+    ``K`` encloses every solution in ``X`` (``K = X`` and the bound is
+    ``inf`` when no preconditioner could be formed). A bound below 1 proves
+    every matrix of ``J(X)`` regular.
+    """
+    xa, xb = _mid(X)
+    j11, j12, j22 = _jacobian_point(xa, xb, L)
+    J = _jacobian(X, L)
+    norm, CM = _precondition(j11, j12, j12, j22, J[0], J[1], J[2], J[3], J[2], J[3], J[4], J[5])
+    if norm == INF:
+        return INF, X, J, CM
+    return norm, _krawczyk_with(X, P, L, CM), J, CM
+
+
+@njit(cache=True, error_model="numpy")
+def _krawczyk_critical(X, w, pw, L):
+    """Krawczyk for ``G(x) = (D_w(x) - pw, J12(x)) = 0`` over ``X``: ``(bound, K)``.
+
+    Along the preimage of an edge of ``P`` where ``D_w = pw`` (the other
+    coordinate varying), ``x_w`` has ``d x_w / dt = -J12 / det J``: its
+    interior extremes are zeros of ``G``. ``K`` encloses all of them in ``X``.
+    """
+    xa, xb = _mid(X)
+    j11, j12, j22 = _jacobian_point(xa, xb, L)
+    ga, gb = _grad_j12_point(xa, xb, L)
+    J = _jacobian(X, L)
+    gal, gah, gbl, gbh = _grad_j12(X, L)
+    if w == 0:
+        norm, CM = _precondition(j11, j12, ga, gb, J[0], J[1], J[2], J[3], gal, gah, gbl, gbh)
     else:
-        el, eh = j11l, j11h
-    if sgn < 0:
-        el, eh = -eh, -el
-    if el > 0.0:
-        return 1
-    if eh < 0.0:
-        return -1
-    return 0
-
-
-@njit(cache=True, error_model="numpy")
-def _corner_slot(pa, pb, P):
-    """Index 0..3 of a corner of ``P`` (for the cache), -1 for another point."""
-    if (pa == P[0] or pa == P[1]) and (pb == P[2] or pb == P[3]):
-        return (1 if pa == P[1] else 0) + (2 if pb == P[3] else 0)
-    return -1
-
-
-@njit(cache=True, error_model="numpy")
-def _eval_segment(side, v, m0, S, Y, P, sgn, L, tol, corners, cstate, W, Z, K, W2, Q):
-    """Bound of one side of the hull over the preimage of the edge segment ``S``.
-
-    ``v`` is the coordinate of ``P`` that varies along ``S``, ``m0`` the sign
-    of ``d x_c / d P_v`` if known (0 if not), ``Y`` (in/out) encloses the
-    preimage of ``S``. Returns ``(found, bound, final)``: ``found`` False when
-    the segment has no preimage; ``final`` when the bound is exact (a
-    monotone coordinate has its extreme at an end of the segment) or known
-    to ``tol``. The preimage of a segment is a curve connected to the
-    preimages of its ends (``D`` is a local diffeomorphism on a box inside
-    the open disk that holds every preimage): no preimage of the end, no
-    preimage of the segment.
-    """
-    c = side >> 1
-    upper = (side & 1) == 1
-    m = 1 if S[2 * v] == S[2 * v + 1] else m0
-    if m == 0:
-        for _ in range(8):
-            w0 = _width(Y)
-            _krawczyk(Y, S, L, K, W2)
-            if not _intersect_into(Y, K):
-                return False, 0.0, True
-            if _width(Y) > 0.98 * w0:
-                break
-        m = _adj_sign(c, v, W2[0], W2[1], W2[2], W2[3], W2[4], W2[5], sgn)
-    if m == 0:
-        return True, Y[side], Y[2 * c + 1] - Y[2 * c] <= tol
-    hi_end = (m > 0) == upper
-    pa = S[1] if (v == 0 and hi_end) else S[0]
-    pb = S[3] if (v == 1 and hi_end) else S[2]
-    slot = _corner_slot(pa, pb, P)
-    if slot >= 0 and cstate[slot] != 0:
-        return cstate[slot] > 0, corners[slot, side], True
-    found = _point_enclosure(pa, pb, Y, L, W, Z, K, W2, Q)
-    if slot >= 0:
-        cstate[slot] = 1 if found else -1
-        corners[slot] = Z
-    return found, Z[side], True
-
-
-@njit(cache=True, error_model="numpy")
-def _side_bound(side, P, X, sgn, msign, L, tol, work):
-    """One side of the hull of the preimage of ``P`` in ``X``, best first over edge segments.
-
-    ``msign[c, v]``: sign of ``d x_c / d P_v`` over ``X`` (0 if unknown).
-    ``work``: see ``_Work``. Returns ``±inf`` on the outer side when the
-    preimage is empty.
-    """
-    corners, cstate, items, prow = work.corners, work.cstate, work.items, work.prow
-    W, Z, K, W2, Q, S, Y = work.W, work.Z, work.K, work.W2, work.Q, work.S, work.Y
-    c = side >> 1
-    upper = (side & 1) == 1
-    n = 0
-    for e in range(4):
-        v = 0 if e < 2 else 1
-        if e < 2:  # bottom and top edges: Pa varies
-            S[0], S[1] = P[0], P[1]
-            S[2] = S[3] = P[2] if e == 0 else P[3]
-        else:  # left and right edges: Pb varies
-            S[0] = S[1] = P[0] if e == 2 else P[1]
-            S[2], S[3] = P[2], P[3]
-        Y[:] = X
-        found, bound, final = _eval_segment(
-            side, v, msign[c, v], S, Y, P, sgn, L, tol, corners, cstate, W, Z, K, W2, Q
-        )
-        if found:
-            items[n, 0:4] = S
-            items[n, 4:8] = Y
-            items[n, 8], items[n, 9], items[n, 10] = v, bound, 1.0 if final else 0.0
-            n += 1
-    used = 0
-    while n > 0:
-        best = 0
-        for i in range(1, n):
-            if upper:
-                if items[i, 9] > items[best, 9]:
-                    best = i
-            elif items[i, 9] < items[best, 9]:
-                best = i
-        if items[best, 10] != 0.0 or used >= _SIDE_BUDGET or n + 2 > items.shape[0]:
-            return items[best, 9]
-        prow[:] = items[best]
-        n -= 1
-        items[best] = items[n]
-        used += 1
-        v = int(prow[8])
-        mid = 0.5 * (prow[2 * v] + prow[2 * v + 1])
-        for half in range(2):
-            S[:] = prow[0:4]
-            S[2 * v + 1 - half] = mid
-            Y[:] = prow[4:8]
-            found, bound, final = _eval_segment(
-                side, v, 0, S, Y, P, sgn, L, tol, corners, cstate, W, Z, K, W2, Q
-            )
-            if found:
-                items[n, 0:4] = S
-                items[n, 4:8] = Y
-                items[n, 8], items[n, 9], items[n, 10] = v, bound, 1.0 if final else 0.0
-                n += 1
-    return -INF if upper else INF
-
-
-@njit(cache=True, error_model="numpy")
-def _regular_hull(P, X, L, tol, out, work):
-    """Step 3 on a node: ``X`` inside the open disk, ``work.W`` from a regular Krawczyk step.
-
-    Returns ``(known, nonempty)``; ``known`` is False when the sign of
-    ``det J`` over the box cannot be told (then the caller bisects).
-    """
-    msign = work.msign
-    sgn = _node_signs(work.W, msign)
-    if sgn == 0:
-        return False, False
-    work.cstate[:] = 0
-    for side in range(4):
-        out[side] = _side_bound(side, P, X, sgn, msign, L, tol, work)
-    out[0], out[1] = intersect(out[0], out[1], X[0], X[1])
-    out[2], out[3] = intersect(out[2], out[3], X[2], X[3])
-    return True, out[0] <= out[1] and out[2] <= out[3]
+        norm, CM = _precondition(j12, j22, ga, gb, J[2], J[3], J[4], J[5], gal, gah, gbl, gbh)
+    if norm == INF:
+        return INF, X
+    pt = (xa, xa, xb, xb)
+    dal, dah, dbl, dbh = _forward(pt, L)
+    if w == 0:
+        f1l, f1h = sub(dal, dah, pw, pw)
+    else:
+        f1l, f1h = sub(dbl, dbh, pw, pw)
+    Jp = _jacobian(pt, L)
+    return norm, _krawczyk_apply(X, xa, xb, f1l, f1h, Jp[2], Jp[3], CM)
 
 
 # ---------------------------------------------------------------------------
-# Step 1: a sound initial box from the radial structure
+# Steps 1-2: initial box and contraction
 # ---------------------------------------------------------------------------
 
 
@@ -646,9 +425,9 @@ def _regular_hull(P, X, L, tol, out, work):
 def _radius_table(L, n):
     """Per-lens table of bounds of ``|rad(r²)| r ∓ c_t r²`` on ``n`` cells of ``[0, r_max]``.
 
-    Rows: 0 cell ends (n + 1), 1 prefix maximum of row 3, 2 suffix minimum
-    of row 4, 3 upper bound of ``|rad| r + c_t r²`` on the cell, 4 lower
-    bound of ``|rad| r - c_t r²`` on the cell.
+    ``L`` is the lens array. Rows: 0 cell ends (n + 1), 1 prefix maximum of
+    row 3, 2 suffix minimum of row 4, 3 upper bound of ``|rad| r + c_t r²``
+    on the cell, 4 lower bound of ``|rad| r - c_t r²`` on the cell.
     """
     r_max = L[_RMAX]
     T = np.full((5, n + 1), np.inf)
@@ -693,29 +472,436 @@ def _radius_range(rho_lo, rho_hi, T):
 
 
 @njit(cache=True, error_model="numpy")
-def _initial_box(P, L, T, X):
-    """Step 1: a box holding every preimage of ``P`` in the disk; False if there is none."""
+def _initial_box(P, L, T):
+    """Step 1: a box holding every preimage of ``P`` in the disk (``_EMPTY`` if none)."""
     a2l, a2h = sqr(P[0], P[1])
     b2l, b2h = sqr(P[2], P[3])
     sl, sh = add(a2l, a2h, b2l, b2h)
     rho_lo, rho_hi = sqrt(sl, sh)
     r_lo, r_hi = _radius_range(rho_lo, rho_hi, T)
     if math.isnan(r_lo):
-        return False
-    X[0], X[1], X[2], X[3] = -r_hi, r_hi, -r_hi, r_hi
+        return _EMPTY
+    X = (-r_hi, r_hi, -r_hi, r_hi)
     sl, sh = sqr(r_lo, r_hi)
     radl, radh = _radial(sl, sh, L)
-    if radl > 0.0:
-        # a rad = Pa - ta with |ta| <= ca s, b likewise
-        ta = mul_up(L[_CA], sh)
-        tb = mul_up(L[_CB], sh)
-        nl, nh = add(P[0], P[1], -ta, ta)
-        nl, nh = div(nl, nh, radl, radh)
-        X[0], X[1] = intersect(X[0], X[1], nl, nh)
-        nl, nh = add(P[2], P[3], -tb, tb)
-        nl, nh = div(nl, nh, radl, radh)
-        X[2], X[3] = intersect(X[2], X[3], nl, nh)
-    return X[0] <= X[1] and X[2] <= X[3]
+    if not (radl > 0.0):
+        return X
+    # a rad = Pa - ta with |ta| <= ca s, b likewise
+    ta = mul_up(L[_CA], sh)
+    tb = mul_up(L[_CB], sh)
+    nal, nah = div(*add(P[0], P[1], -ta, ta), radl, radh)
+    nbl, nbh = div(*add(P[2], P[3], -tb, tb), radl, radh)
+    return _meet(X, (nal, nah, nbl, nbh))
+
+
+@njit(cache=True, error_model="numpy")
+def _fixed_point(X, P, L):
+    """One step of ``a ∈ (Pa - ta) / rad``, ``b ∈ (Pb - tb) / rad`` and the disk."""
+    radl, radh, tal, tah, tbl, tbh = distortion_terms(
+        X[0], X[1], X[2], X[3], L[_K1], L[_K2], L[_P1], L[_P2], L[_K3]
+    )
+    nal, nah = div(*sub(P[0], P[1], tal, tah), radl, radh)
+    nbl, nbh = div(*sub(P[2], P[3], tbl, tbh), radl, radh)
+    Y = _meet(X, (nal, nah, nbl, nbh))
+    if not _is_box(Y):
+        return _EMPTY
+    a2l, _ = sqr(Y[0], Y[1])
+    b2l, _ = sqr(Y[2], Y[3])
+    if add_down(a2l, b2l) > L[_RMAX2_HI]:  # outside the disk
+        return _EMPTY
+    return Y
+
+
+@njit(cache=True, error_model="numpy")
+def _in_open_disk(X, L):
+    _, a2h = sqr(X[0], X[1])
+    _, b2h = sqr(X[2], X[3])
+    return add_up(a2h, b2h) < L[_RMAX2_LO]
+
+
+@njit(cache=True, error_model="numpy")
+def _adj_sign(c, v, J, sgn):
+    """Sign (+1, -1, 0 unknown) of ``d x_c / d P_v = adj(J)[c, v] / det J`` over a box.
+
+    ``adj(J) = [[J22, -J12], [-J12, J11]]``; ``sgn`` is the sign of ``det J``.
+    """
+    if c != v:
+        el, eh = -J[3], -J[2]
+    elif c == 0:
+        el, eh = J[4], J[5]
+    else:
+        el, eh = J[0], J[1]
+    if sgn < 0:
+        el, eh = -eh, -el
+    if el > 0.0:
+        return 1
+    if eh < 0.0:
+        return -1
+    return 0
+
+
+@njit(cache=True, error_model="numpy")
+def _node_signs(J):
+    """``(sgn, m00, m01, m11)``: sign of ``det J`` (0: unknown), signs of ``d x_c / d P_v``."""
+    dl, dh = sub(*mul(J[0], J[1], J[4], J[5]), *sqr(J[2], J[3]))
+    sgn = 1 if dl > 0.0 else (-1 if dh < 0.0 else 0)
+    if sgn == 0:
+        return 0, 0, 0, 0
+    return sgn, _adj_sign(0, 0, J, sgn), _adj_sign(0, 1, J, sgn), _adj_sign(1, 1, J, sgn)
+
+
+@njit(cache=True, error_model="numpy")
+def _contract(X, P, L):
+    """Step 2: ``(bound, X, J, CM)``, fixed-point and Krawczyk contraction of ``X``.
+
+    ``J``, ``CM`` and the regularity bound are those of the last Krawczyk
+    step, computed over a box that contains the returned ``X`` (``_EMPTY``
+    when there is no preimage). Stops at a fixpoint, or as soon as step 3
+    can use the node (regular, inside the open disk, every monotonicity sign
+    known: the box then only serves to prove these).
+    """
+    norm, J, CM = INF, (0.0,) * 6, _CM_NONE
+    for _ in range(12):
+        w0 = _width(X)
+        X = _fixed_point(X, P, L)
+        if not _is_box(X):
+            return INF, _EMPTY, J, CM
+        norm, K, J, CM = _krawczyk(X, P, L)
+        X = _meet(X, K)
+        if not _is_box(X):
+            return INF, _EMPTY, J, CM
+        if norm < 1.0 and _in_open_disk(X, L):
+            sgn, m00, m01, m11 = _node_signs(J)
+            if sgn != 0 and m00 != 0 and m01 != 0 and m11 != 0:
+                break
+        if _width(X) > 0.98 * w0:
+            break
+    return norm, X, J, CM
+
+
+# ---------------------------------------------------------------------------
+# Step 3: the hull from the preimages of the edges of P
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _newton(pa, pb, xa, xb, L):
+    """Floating-point Newton iteration for ``D(x) = (pa, pb)`` (a guess, not a bound)."""
+    for _ in range(8):
+        da, db = _forward_point(xa, xb, L)
+        ra, rb = da - pa, db - pb
+        j11, j12, j22 = _jacobian_point(xa, xb, L)
+        det = j11 * j22 - j12 * j12
+        if det == 0.0 or not math.isfinite(det):
+            break
+        sa = (j22 * ra - j12 * rb) / det
+        sb = (j11 * rb - j12 * ra) / det
+        xa -= sa
+        xb -= sb
+        if abs(sa) + abs(sb) <= 1e-15 * (abs(xa) + abs(xb)):
+            break
+    return xa, xb
+
+
+@njit(cache=True, error_model="numpy")
+def _point_enclosure(pa, pb, Y, L, CM):
+    """``(found, Z)``: enclosure of the preimage in ``Y`` of the point ``(pa, pb)``.
+
+    ``CM`` was computed over a box ``X ⊇ Y`` with ``‖M‖∞ < 1``: ``C`` is
+    regular and ``D`` is injective on ``X``. A box ``X_ε ⊆ Y`` around a
+    Newton point with ``K(X_ε) ⊆ X_ε`` then holds a solution (Brouwer), the
+    only one in ``X``, so ``K(X_ε)`` encloses the preimage. When that test
+    fails, Krawczyk is iterated from ``Y``.
+    """
+    Q = (pa, pa, pb, pb)
+    xa, xb = _mid(Y)
+    xa, xb = _newton(pa, pb, xa, xb, L)
+    if math.isfinite(xa) and math.isfinite(xb):
+        d = _EPS_BOX * max(1.0, abs(xa), abs(xb))
+        Z = _meet(Y, (xa - d, xa + d, xb - d, xb + d))
+        if _is_box(Z):
+            K = _krawczyk_with(Z, Q, L, CM)
+            if Z[0] <= K[0] and K[1] <= Z[1] and Z[2] <= K[2] and K[3] <= Z[3]:
+                return True, K
+    Z = Y
+    for _ in range(12):
+        w0 = _width(Z)
+        _, K, _, _ = _krawczyk(Z, Q, L)
+        Z = _meet(Z, K)
+        if not _is_box(Z):
+            return False, _EMPTY
+        if _width(Z) > 0.98 * w0:
+            break
+    return True, Z
+
+
+@njit(cache=True, error_model="numpy")
+def _segment_contract(S, Y, L):
+    """``(found, Y, J)``: Krawczyk contraction of ``Y`` to the preimage of the segment ``S``."""
+    J = (0.0,) * 6
+    for _ in range(8):
+        w0 = _width(Y)
+        _, K, J, _ = _krawczyk(Y, S, L)
+        Y = _meet(Y, K)
+        if not _is_box(Y):
+            return False, Y, J
+        if _width(Y) > 0.98 * w0:
+            break
+    return True, Y, J
+
+
+@njit(cache=True, error_model="numpy")
+def _critical_zeros(c, S, Y, L, tol):
+    """``(status, Zc)``: the zeros in ``Y`` of ``G`` for the segment ``S`` with fixed ``P_c``.
+
+    ``status`` 1: all in ``Zc``, narrower than ``tol`` in ``x_c``; 2: none
+    (``x_c`` is monotone along the curve); -1: not resolved.
+    """
+    Zc = Y
+    for _ in range(12):
+        w0 = _width(Zc)
+        _, K = _krawczyk_critical(Zc, c, S[2 * c], L)
+        Zc = _meet(Zc, K)
+        if not _is_box(Zc):
+            return 2, Zc
+        if _width(Zc) > 0.5 * w0:
+            break
+    return (1 if Zc[2 * c + 1] - Zc[2 * c] <= tol else -1), Zc
+
+
+@njit(cache=True, error_model="numpy")
+def _corner_slot(pa, pb, P):
+    """Index 0..3 of a corner of ``P`` (for the cache), -1 for another point."""
+    if (pa == P[0] or pa == P[1]) and (pb == P[2] or pb == P[3]):
+        return (1 if pa == P[1] else 0) + (2 if pb == P[3] else 0)
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def _end_bound(side, pa, pb, Y, P, X, L, CM, cache, state):
+    """``(found, bound)`` of ``side`` over the preimage of the point ``(pa, pb)`` in ``Y``.
+
+    Corners of ``P`` are enclosed once per node (in ``X``) and cached.
+    """
+    slot = _corner_slot(pa, pb, P)
+    if slot < 0:
+        found, Z = _point_enclosure(pa, pb, Y, L, CM)
+        return found, Z[side]
+    if state[_S_CORNER + slot] == 0:
+        found, Z = _point_enclosure(pa, pb, X, L, CM)
+        state[_S_CORNER + slot] = 1 if found else -1
+        for k in range(4):
+            cache[_C_CORNER + slot, k] = Z[k]
+    return state[_S_CORNER + slot] > 0, cache[_C_CORNER + slot, side]
+
+
+@njit(cache=True, error_model="numpy")
+def _segment_bound(side, v, m, S, Y, P, X, L, CM, status, Zc, cache, state):
+    """``(found, bound)`` of ``side`` over the preimage curve of the segment ``S`` in ``Y``.
+
+    The extremes of ``x_c`` along the curve are at its ends, or at zeros of
+    ``G`` (``status`` 1: enclosed in ``Zc``). ``m`` is the sign of
+    ``d x_c / d P_v`` if known (then only one end counts). The curve is
+    connected to the preimages of its ends (``D`` is a local diffeomorphism
+    on a box inside the open disk that holds every preimage): no preimage of
+    an end, no preimage of the segment.
+    """
+    upper = (side & 1) == 1
+    bound = Zc[side] if status == 1 else (-INF if upper else INF)
+    for end in range(2):
+        if m != 0 and (end == 1) != ((m > 0) == upper):
+            continue
+        pa = S[end] if v == 0 else S[0]
+        pb = S[2 + end] if v == 1 else S[2]
+        found, b = _end_bound(side, pa, pb, Y, P, X, L, CM, cache, state)
+        if not found:
+            return False, 0.0
+        bound = max(bound, b) if upper else min(bound, b)
+    return True, bound
+
+
+@njit(cache=True, error_model="numpy")
+def _push(items, n, S, Y, v, bound, item_state, edge):
+    for k in range(4):
+        items[n, k] = S[k]
+        items[n, 4 + k] = Y[k]
+    items[n, _I_V], items[n, _I_BOUND] = v, bound
+    items[n, _I_STATE], items[n, _I_EDGE] = item_state, edge
+    return n + 1
+
+
+@njit(cache=True, error_model="numpy")
+def _edge(e, P):
+    """Edge ``e`` of ``P`` as a degenerate box and its varying coordinate."""
+    if e == 0:  # bottom and top: Pa varies
+        return (P[0], P[1], P[2], P[2]), 0
+    if e == 1:
+        return (P[0], P[1], P[3], P[3]), 0
+    if e == 2:  # left and right: Pb varies
+        return (P[0], P[0], P[2], P[3]), 1
+    return (P[1], P[1], P[2], P[3]), 1
+
+
+@njit(cache=True, error_model="numpy")
+def _side_bound(side, P, X, sgn, msign, L, tol, CM, items, cache, state):
+    """One side of the hull of the preimage of ``P`` in ``X``, best first over edge segments.
+
+    Segments (at first the four edges of ``P``) whose ``x_c`` is monotone
+    (``msign = (m00, m01, m11)`` over ``X``, or the sign over the segment's
+    own box) are final with the bound at one end. The others are kept with
+    the bound of their box, most extreme first; popped, they get the zeros
+    of ``G`` (:func:`_critical_zeros`, cached per edge of the node) and
+    become final, or are bisected. Returns ``±inf`` on the outer side when
+    the preimage is empty.
+    """
+    c = side >> 1
+    upper = (side & 1) == 1
+    n = 0
+    for e in range(4):
+        S, v = _edge(e, P)
+        if S[2 * v] == S[2 * v + 1]:
+            m = 1  # a point: its only end
+        elif c == v:
+            m = msign[0] if c == 0 else msign[2]
+        else:
+            m = msign[1]
+        Y = X
+        if m == 0:
+            if state[_S_EDGE + e] == 0:  # contract the edge's box once per node
+                found, Y, J = _segment_contract(S, X, L)
+                state[_S_EDGE + e] = 1 if found else -1
+                for k in range(4):
+                    cache[_C_EDGE + e, k] = Y[k]
+                for k in range(6):
+                    cache[_C_EDGE_J + e, k] = J[k]
+            if state[_S_EDGE + e] < 0:
+                continue
+            r = _C_EDGE + e
+            Y = (cache[r, 0], cache[r, 1], cache[r, 2], cache[r, 3])
+            r = _C_EDGE_J + e
+            J = (cache[r, 0], cache[r, 1], cache[r, 2], cache[r, 3], cache[r, 4], cache[r, 5])
+            m = _adj_sign(c, v, J, sgn)
+        if m != 0:
+            found, bound = _segment_bound(side, v, m, S, Y, P, X, L, CM, 0, Y, cache, state)
+            if found:
+                n = _push(items, n, S, Y, v, bound, _FINAL, e)
+        else:
+            n = _push(items, n, S, Y, v, Y[side], _OPEN if c != v else _SPLIT, e)
+    used = 0
+    while n > 0:
+        best = 0
+        for i in range(1, n):
+            if upper:
+                if items[i, _I_BOUND] > items[best, _I_BOUND]:
+                    best = i
+            elif items[i, _I_BOUND] < items[best, _I_BOUND]:
+                best = i
+        item_state = items[best, _I_STATE]
+        if item_state == _FINAL or used >= _SIDE_BUDGET or n + 2 > items.shape[0]:
+            return items[best, _I_BOUND]
+        S = (items[best, 0], items[best, 1], items[best, 2], items[best, 3])
+        Y = (items[best, 4], items[best, 5], items[best, 6], items[best, 7])
+        v = int(items[best, _I_V])
+        e = int(items[best, _I_EDGE])
+        n -= 1
+        items[best] = items[n]
+        used += 1
+        if item_state == _OPEN:
+            if e >= 0 and state[_S_ZERO + e] != 0:
+                status = state[_S_ZERO + e]
+                r = _C_ZERO + e
+                Zc = (cache[r, 0], cache[r, 1], cache[r, 2], cache[r, 3])
+            else:
+                status, Zc = _critical_zeros(c, S, Y, L, tol)
+                if e >= 0:
+                    state[_S_ZERO + e] = status
+                    for k in range(4):
+                        cache[_C_ZERO + e, k] = Zc[k]
+            if status > 0:
+                found, bound = _segment_bound(
+                    side, v, 0, S, Y, P, X, L, CM, status, Zc, cache, state
+                )
+                if found:
+                    n = _push(items, n, S, Y, v, bound, _FINAL, e)
+                continue
+        mid = 0.5 * (S[2 * v] + S[2 * v + 1])
+        for half in range(2):
+            if v == 0:
+                Sh = (S[0], mid, S[2], S[3]) if half == 0 else (mid, S[1], S[2], S[3])
+            else:
+                Sh = (S[0], S[1], S[2], mid) if half == 0 else (S[0], S[1], mid, S[3])
+            found, Yh, J = _segment_contract(Sh, Y, L)
+            if not found:
+                continue
+            m = 1 if Sh[2 * v] == Sh[2 * v + 1] else _adj_sign(c, v, J, sgn)
+            if m != 0:
+                found, bound = _segment_bound(side, v, m, Sh, Yh, P, X, L, CM, 0, Yh, cache, state)
+                if found:
+                    n = _push(items, n, Sh, Yh, v, bound, _FINAL, -1)
+            else:
+                final = Yh[2 * c + 1] - Yh[2 * c] <= tol
+                item_state = _FINAL if final else (_OPEN if c != v else _SPLIT)
+                n = _push(items, n, Sh, Yh, v, Yh[side], item_state, -1)
+    return -INF if upper else INF
+
+
+@njit(cache=True, error_model="numpy")
+def _corner_hull(P, X, L, CM, msign, cache, state):
+    """Step 3 when every ``x_c`` is monotone along every edge: the hull of corner preimages.
+
+    Along edge ``e`` (``P_v`` varying) the extreme of ``x_c`` is at the end
+    given by the sign of ``d x_c / d P_v``; an edge whose end has no
+    preimage has none (see :func:`_segment_bound`).
+    """
+    for k in range(4):
+        found, Z = _point_enclosure(P[k & 1], P[2 + (k >> 1)], X, L, CM)
+        state[_S_CORNER + k] = 1 if found else -1
+        for i in range(4):
+            cache[_C_CORNER + k, i] = Z[i]
+    a_lo, a_hi, b_lo, b_hi = INF, -INF, INF, -INF
+    for side in range(4):
+        c = side >> 1
+        upper = (side & 1) == 1
+        bound = -INF if upper else INF
+        for e in range(4):
+            v = 0 if e < 2 else 1
+            m = (msign[0] if c == 0 else msign[2]) if c == v else msign[1]
+            hi = 1 if (m > 0) == upper else 0
+            # corner k: bit 0 the end in a (P0 / P1), bit 1 the end in b (P2 / P3)
+            k = (hi + 2 * e) if e < 2 else (2 * hi + e - 2)
+            if state[_S_CORNER + k] > 0:
+                z = cache[_C_CORNER + k, side]
+                bound = max(bound, z) if upper else min(bound, z)
+        if side == 0:
+            a_lo = bound
+        elif side == 1:
+            a_hi = bound
+        elif side == 2:
+            b_lo = bound
+        else:
+            b_hi = bound
+    return a_lo, a_hi, b_lo, b_hi
+
+
+@njit(cache=True, error_model="numpy")
+def _regular_hull(P, X, L, tol, J, CM, items, cache, state):
+    """Step 3 on a node: ``X`` inside the open disk, ``J``, ``CM`` from a regular Krawczyk step.
+
+    Returns ``(known, H)``; ``known`` is False when the sign of ``det J`` over
+    the box cannot be told (then the caller bisects).
+    """
+    sgn, m00, m01, m11 = _node_signs(J)
+    if sgn == 0:
+        return False, _EMPTY
+    state[:] = 0
+    if m00 != 0 and m01 != 0 and m11 != 0:
+        return True, _meet(X, _corner_hull(P, X, L, CM, (m00, m01, m11), cache, state))
+    msign = (m00, m01, m11)
+    a_lo = _side_bound(0, P, X, sgn, msign, L, tol, CM, items, cache, state)
+    a_hi = _side_bound(1, P, X, sgn, msign, L, tol, CM, items, cache, state)
+    b_lo = _side_bound(2, P, X, sgn, msign, L, tol, CM, items, cache, state)
+    b_hi = _side_bound(3, P, X, sgn, msign, L, tol, CM, items, cache, state)
+    return True, _meet(X, (a_lo, a_hi, b_lo, b_hi))
 
 
 # ---------------------------------------------------------------------------
@@ -724,45 +910,54 @@ def _initial_box(P, L, T, X):
 
 
 @njit(cache=True, error_model="numpy")
-def _undistort_one(P0, L, T, tol, out, work):
-    """Hull ``out`` (4,) of the preimages in the disk of the distorted box ``P0``."""
-    out[0], out[1], out[2], out[3] = INF, -INF, INF, -INF
-    stack, P, X, K, W, H = work.stack, work.P, work.X, work.K, work.W, work.H
-    if not _initial_box(P0, L, T, X):
-        return
-    stack[0, 0:4] = P0
-    stack[0, 4:8] = X
+def _hull(H, X):
+    if not _is_box(X):
+        return H
+    if not _is_box(H):
+        return X
+    return min(H[0], X[0]), max(H[1], X[1]), min(H[2], X[2]), max(H[3], X[3])
+
+
+@njit(cache=True, error_model="numpy")
+def _undistort_one(P0, L, T, tol, stack, items, cache, state):
+    """Hull of the preimages in the disk of the distorted box ``P0`` (``_EMPTY`` if none)."""
+    X = _initial_box(P0, L, T)
+    if not _is_box(X):
+        return _EMPTY
+    H = _EMPTY
+    for k in range(4):
+        stack[0, k] = P0[k]
+        stack[0, 4 + k] = X[k]
     n = 1
     nodes = 0
     while n > 0:
         n -= 1
-        P[:] = stack[n, 0:4]
-        X[:] = stack[n, 4:8]
+        P = (stack[n, 0], stack[n, 1], stack[n, 2], stack[n, 3])
+        X = (stack[n, 4], stack[n, 5], stack[n, 6], stack[n, 7])
         nodes += 1
         if nodes <= _NODE_BUDGET:
-            norm = _contract(X, P, L, K, W, work.msign)
-            if not (X[0] <= X[1]):
+            norm, X, J, CM = _contract(X, P, L)
+            if not _is_box(X):
                 continue
             if norm < 1.0 and _in_open_disk(X, L):
-                known, nonempty = _regular_hull(P, X, L, tol, H, work)
+                known, Hn = _regular_hull(P, X, L, tol, J, CM, items, cache, state)
                 if known:
-                    if nonempty:
-                        out[0], out[1] = min(out[0], H[0]), max(out[1], H[1])
-                        out[2], out[3] = min(out[2], H[2]), max(out[3], H[3])
+                    H = _hull(H, Hn)
                     continue
             # step 4: bisect the distorted box; the halves start from X
             v = 0 if (P[1] - P[0]) >= (P[3] - P[2]) else 1
             mid = 0.5 * (P[2 * v] + P[2 * v + 1])
             if nodes + n < _NODE_BUDGET and P[2 * v] < mid < P[2 * v + 1]:
                 for half in range(2):
-                    stack[n, 0:4] = P
+                    for k in range(4):
+                        stack[n, k] = P[k]
+                        stack[n, 4 + k] = X[k]
                     stack[n, 2 * v + 1 - half] = mid
-                    stack[n, 4:8] = X
                     n += 1
                 continue
         # out of budget, or a point that stays irregular: its (sound) enclosure X
-        out[0], out[1] = min(out[0], X[0]), max(out[1], X[1])
-        out[2], out[3] = min(out[2], X[2]), max(out[3], X[3])
+        H = _hull(H, X)
+    return H
 
 
 @njit(cache=True, error_model="numpy")
@@ -781,21 +976,26 @@ def _normalized_boxes(uv, p, cx, cy, fx, fy):
 @njit(cache=True, error_model="numpy")
 def _undistort_boxes(P, L, T, tol):
     """Steps 1-4 for every row of ``P`` (k, 4); the hulls (k, 4), ``lo > hi`` when empty."""
-    work = _new_work()
+    stack = np.empty((_NODE_BUDGET + 2, 8))
+    items = np.empty((2 * _SIDE_BUDGET + 8, 12))
+    cache = np.empty((16, 6))
+    state = np.zeros(12, dtype=np.int64)
     out = np.empty_like(P)
-    row = np.empty(4)
     for i in range(P.shape[0]):
-        _undistort_one(P[i], L, T, tol, row, work)
-        out[i] = row
+        H = _undistort_one(
+            (P[i, 0], P[i, 1], P[i, 2], P[i, 3]), L, T, tol, stack, items, cache, state
+        )
+        for k in range(4):
+            out[i, k] = H[k]
     return out
 
 
 @functools.lru_cache(maxsize=64)
-def _lens_tables(distortion: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Constants and radius table of a lens (cached: one per camera)."""
+def _lens_tables(distortion: tuple) -> tuple[tuple, np.ndarray]:
+    """Constants (a tuple) and radius table of a lens (cached: one per camera)."""
     r_max = float(monotone_radius(np.array(distortion)))
     L = _lens_constants(np.array(distortion, float), r_max)
-    return L, _radius_table(L, _RADIUS_CELLS)
+    return tuple(L.tolist()), _radius_table(L, _RADIUS_CELLS)
 
 
 def undistort_pixel_box(
@@ -819,8 +1019,8 @@ def undistort_pixel_box(
         Half-width of the pixel box, pixels.
     tol : float
         Slack allowed on a side of the hull that is not reached at a corner
-        of the pixel box (normalized units). Sides reached at a corner, the
-        usual case, are exact to a few ulps whatever ``tol``.
+        of the pixel box or at a critical point of an edge (normalized
+        units); sides reached there, the usual case, are exact to a few ulps.
 
     Returns
     -------
