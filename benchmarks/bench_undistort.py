@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from ivpose.camera import Camera
-from ivpose.contractors import undistort_pixel_box as paving_enclosure
+from ivpose.model.camera import Camera
+from ivpose.sets.contractors import undistort_pixel_box as paving_enclosure
 from ivpose.sets.undistortion import undistort_pixel_box
-from ivpose.simulate import simulate
+from ivpose.sim.simulate import simulate
 
 QUANTILES = (0.0, 0.01, 0.5, 0.99, 1.0)
 
@@ -93,10 +93,9 @@ def main() -> None:
     print("| enclosure | detections | µs / detection | ratio |")
     print("| --- | --- | --- | --- |")
     us_new, us_old = 1e6 * t_new / n_det, 1e6 * t_old / n_old
-    print(f"| paving (contractors) | {n_old} | {us_old:.0f} | 1 |")
-    print(
-        f"| Krawczyk (sets.undistortion), per frame | {n_det} | {us_new:.1f} | {us_old / us_new:.0f}× |"
-    )
+    print(f"| paving (sets.contractors) | {n_old} | {us_old:.0f} | 1 |")
+    ratio = us_old / us_new
+    print(f"| Krawczyk (sets.undistortion), per frame | {n_det} | {us_new:.1f} | {ratio:.0f}× |")
     us_b = 1e6 * t_batch / n_det
     print(f"| Krawczyk, one batch call | {n_det} | {us_b:.1f} | {us_old / us_b:.0f}× |")
 

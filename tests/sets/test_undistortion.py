@@ -19,12 +19,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from ivpose.camera import Camera
-from ivpose.contractors import monotone_radius
-from ivpose.contractors import undistort_pixel_box as paving_enclosure
 from ivpose.interval.fpu import FE_TONEAREST, _libm, rounding_mode
+from ivpose.model.camera import Camera
+from ivpose.sets.contractors import monotone_radius
+from ivpose.sets.contractors import undistort_pixel_box as paving_enclosure
 from ivpose.sets.undistortion import undistort_pixel_box
-from ivpose.simulate import DISTORTED_CAMERA
+from ivpose.sim.simulate import DISTORTED_CAMERA
 
 FE_UPWARD_X86 = 0x800
 #: Strong barrel lens: the radial map folds at r = 1/sqrt(1.2) = 0.913 (distorted radius 0.608),

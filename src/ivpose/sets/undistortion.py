@@ -10,10 +10,10 @@ Brown–Conrady map (OpenCV's ``k1, k2, p1, p2, k3``)::
 
 :func:`undistort_pixel_box` returns a box enclosing every undistorted point
 ``(a, b)`` of the model's domain of validity, the disk ``a² + b² <= r_max²``
-(``r_max`` from :func:`ivpose.contractors.monotone_radius`; points past it are
+(``r_max`` from :func:`ivpose.sets.contractors.monotone_radius`; points past it are
 assumed not to be detected, see ``docs/solver.md``), with ``D(a, b) ∈ [P]``.
 It is the same enclosure as the branch and bound of
-:func:`ivpose.contractors.undistort_pixel_box`, in microseconds instead of
+:func:`ivpose.sets.contractors.undistort_pixel_box`, in microseconds instead of
 milliseconds, by these steps, each sound on its own (all arithmetic is
 outward rounded with :mod:`ivpose.interval.core`):
 
@@ -58,11 +58,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ..camera import Camera
-from ..contractors import distortion_terms, monotone_radius
-from ..interval.core import add, div, iabs, intersect, mul, neg, scale, sqr, sqrt, sub
-from ..interval.fpu import ensure_round_to_nearest
-from ..interval.rounding import (
+from ivpose.interval.core import add, div, iabs, intersect, mul, neg, scale, sqr, sqrt, sub
+from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.rounding import (
     add_down,
     add_up,
     div_down,
@@ -72,6 +70,8 @@ from ..interval.rounding import (
     sub_down,
     sub_up,
 )
+from ivpose.model.camera import Camera
+from ivpose.sets.contractors import distortion_terms, monotone_radius
 
 INF = math.inf
 
