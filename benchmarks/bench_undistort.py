@@ -8,8 +8,9 @@ Run::
 Times both enclosures on the detections of the ``distorted`` scenario (seed 0,
 its 4.5 px pixel bound), one call per frame as the frame solver makes them,
 and on random boxes (±0.5..±5 px over the whole image) of random real-lens
-cameras; prints per-detection times, their ratio, and the quantiles of the
-width ratio new / paving per axis. Prints markdown tables.
+cameras; prints per-detection times (process CPU time, less sensitive than
+wall time to other jobs on the machine), their ratio, and the quantiles of
+the width ratio new / paving per axis. Prints markdown tables.
 """
 
 from __future__ import annotations
@@ -29,10 +30,10 @@ QUANTILES = (0.0, 0.01, 0.5, 0.99, 1.0)
 
 def _time_frames(fn, cam: Camera, frames: list[np.ndarray], pb: float) -> tuple[float, list]:
     out = []
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for uv in frames:
         out.append(fn(cam, uv, pb))
-    return time.perf_counter() - t0, out
+    return time.process_time() - t0, out
 
 
 def _ratios(new: np.ndarray, old: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -43,8 +44,8 @@ def _ratios(new: np.ndarray, old: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _quantile_row(name: str, r: np.ndarray) -> str:
-    q = np.quantile(r, QUANTILES)
-    return f"| {name} | {r.size} | " + " | ".join(f"{v:.7f}" for v in q) + " |"
+    q = np.quantile(r, QUANTILES) - 1.0
+    return f"| {name} | {r.size} | " + " | ".join(f"{v:+.1e}" for v in q) + " |"
 
 
 def _random_camera(rng: np.random.Generator) -> Camera:
@@ -85,9 +86,9 @@ def main() -> None:
     n_old = sum(len(f) for f in old_frames)
     t_old, old = _time_frames(paving_enclosure, cam, old_frames, pb)
     all_new = np.concatenate(new)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     undistort_pixel_box(cam, np.concatenate(frames), pb)
-    t_batch = time.perf_counter() - t0
+    t_batch = time.process_time() - t0
 
     print(f"## distorted scenario (seed 0): {len(frames)} frames, {n_det} detections, ±{pb} px\n")
     print("| enclosure | detections | µs / detection | ratio |")
@@ -100,7 +101,8 @@ def main() -> None:
     print(f"| Krawczyk, one batch call | {n_det} | {us_b:.1f} | {us_old / us_b:.0f}× |")
 
     ra, rb = _ratios(all_new[:n_old], np.concatenate(old))
-    print("\nwidth ratio new / paving, quantiles " + ", ".join(str(q) for q in QUANTILES) + "\n")
+    print("\nwidth ratio new / paving minus 1, quantiles " + ", ".join(str(q) for q in QUANTILES))
+    print("(negative: the new enclosure is narrower)\n")
     print("| axis | n | " + " | ".join(f"q{q:g}" for q in QUANTILES) + " |")
     print("| --- | --- |" + " --- |" * len(QUANTILES))
     print(_quantile_row("a (distorted flight)", ra))
@@ -114,11 +116,11 @@ def main() -> None:
         uv = np.column_stack([rng.uniform(0, c.width, per_cam), rng.uniform(0, c.height, per_cam)])
         p = rng.uniform(0.5, 5.0)
         undistort_pixel_box(c, uv[:1], p)  # per-lens table, outside the timing
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         nb = undistort_pixel_box(c, uv, p)
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         ob = paving_enclosure(c, uv, p)
-        t2 = time.perf_counter()
+        t2 = time.process_time()
         t_n, t_o, n_r = t_n + t1 - t0, t_o + t2 - t1, n_r + per_cam
         a, b = _ratios(nb, ob)
         rows_a.append(a)
