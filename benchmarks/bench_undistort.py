@@ -21,11 +21,17 @@ import time
 import numpy as np
 
 from ivpose.model.camera import Camera
-from ivpose.sets.contractors import undistort_pixel_box as paving_enclosure
-from ivpose.sets.undistortion import undistort_pixel_box
+from ivpose.sets.contractors import distorted_pixel_boxes, monotone_radius, undistort_pixel_box
+from ivpose.sets.undistortion import paving_undistort_boxes
 from ivpose.sim.simulate import simulate
 
 QUANTILES = (0.0, 0.01, 0.5, 0.99, 1.0)
+
+
+def paving_enclosure(cam: Camera, uv: np.ndarray, pb: float) -> np.ndarray:
+    """The previous enclosure (2-D branch and bound) of the same distorted boxes."""
+    boxes = distorted_pixel_boxes(cam, uv, pb)
+    return paving_undistort_boxes(boxes, cam.distortion, monotone_radius(cam.distortion))
 
 
 def _time_frames(fn, cam: Camera, frames: list[np.ndarray], pb: float) -> tuple[float, list]:
@@ -94,9 +100,9 @@ def main() -> None:
     print("| enclosure | detections | µs / detection | ratio |")
     print("| --- | --- | --- | --- |")
     us_new, us_old = 1e6 * t_new / n_det, 1e6 * t_old / n_old
-    print(f"| paving (sets.contractors) | {n_old} | {us_old:.0f} | 1 |")
+    print(f"| paving (before) | {n_old} | {us_old:.0f} | 1 |")
     ratio = us_old / us_new
-    print(f"| Krawczyk (sets.undistortion), per frame | {n_det} | {us_new:.1f} | {ratio:.0f}× |")
+    print(f"| Krawczyk (undistort_pixel_box), per frame | {n_det} | {us_new:.1f} | {ratio:.0f}× |")
     us_b = 1e6 * t_batch / n_det
     print(f"| Krawczyk, one batch call | {n_det} | {us_b:.1f} | {us_old / us_b:.0f}× |")
 

@@ -1,4 +1,10 @@
-"""The fast undistortion enclosure keeps every preimage and is as tight as the paving.
+"""The Krawczyk undistortion enclosure keeps every preimage and is as tight as the paving.
+
+``undistort_pixel_box`` (the frame constraints' enclosure, backed by
+:func:`ivpose.sets.undistortion.undistort_boxes`) is checked against exact
+samples of the preimage, against the previous 2-D branch and bound
+(:func:`~ivpose.sets.undistortion.paving_undistort_boxes`) and against
+``cv2.undistortPoints``.
 
 Soundness is checked without trusting floating point: preimages of points of
 the pixel box (corners, edges, interior) are found by Newton's method, then
@@ -19,14 +25,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from ivpose.interval.fpu import FE_TONEAREST, _libm, rounding_mode
+from ivpose.interval.fpu import ROUNDING_MODES, _libm, rounding_mode
 from ivpose.model.camera import Camera
-from ivpose.sets.contractors import monotone_radius
-from ivpose.sets.contractors import undistort_pixel_box as paving_enclosure
-from ivpose.sets.undistortion import undistort_pixel_box
+from ivpose.sets.contractors import distorted_pixel_boxes, monotone_radius, undistort_pixel_box
+from ivpose.sets.undistortion import paving_undistort_boxes, undistort_boxes
 from ivpose.sim.simulate import DISTORTED_CAMERA
 
-FE_UPWARD_X86 = 0x800
 #: Strong barrel lens: the radial map folds at r = 1/sqrt(1.2) = 0.913 (distorted radius 0.608),
 #: inside the image of a 300 px focal length.
 FOLD_CAMERA = Camera(640, 480, 300.0, 300.0, 319.5, 239.5, [-0.4, 0.0, 0.0, 0.0, 0.0])
@@ -51,6 +55,12 @@ def random_lens_camera(rng: np.random.Generator) -> Camera:
 # ---------------------------------------------------------------------------
 # Oracles
 # ---------------------------------------------------------------------------
+
+
+def paving_enclosure(cam: Camera, uv: np.ndarray, pb: float) -> np.ndarray:
+    """The previous enclosure of the same distorted boxes (2-D branch and bound)."""
+    boxes = distorted_pixel_boxes(cam, uv, pb)
+    return paving_undistort_boxes(boxes, cam.distortion, monotone_radius(cam.distortion))
 
 
 def distort(dist: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -288,17 +298,23 @@ def test_property_nested_boxes_nested_enclosures(args, shrink) -> None:
     assert big[2] - slack <= small[2] and small[3] <= big[3] + slack
 
 
-def test_caller_rounding_mode_does_not_matter() -> None:
+@pytest.mark.parametrize("mode", ["upward", "downward", "toward_zero"])
+def test_caller_rounding_mode_does_not_matter(mode: str) -> None:
+    """Same boxes in every rounding mode of the caller, whose mode is restored."""
     rng = np.random.default_rng(5)
     uv = np.column_stack([rng.uniform(0, 752, 10), rng.uniform(0, 480, 10)])
     ref = undistort_pixel_box(DISTORTED_CAMERA, uv, 4.5)
-    _libm.fesetround(FE_UPWARD_X86)
+    boxes = distorted_pixel_boxes(DISTORTED_CAMERA, uv, 4.5)
+    r_max = monotone_radius(DISTORTED_CAMERA.distortion)
+    _libm.fesetround(ROUNDING_MODES[mode])
     try:
         got = undistort_pixel_box(DISTORTED_CAMERA, uv, 4.5)
-        assert rounding_mode() == FE_TONEAREST
+        got_boxes = undistort_boxes(boxes, DISTORTED_CAMERA.distortion, r_max)
+        assert rounding_mode() == ROUNDING_MODES[mode]
     finally:
-        _libm.fesetround(FE_TONEAREST)
+        _libm.fesetround(ROUNDING_MODES["nearest"])
     np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(got_boxes, ref)
 
 
 def test_undistorted_camera_is_affine_and_shapes() -> None:

@@ -54,7 +54,6 @@ from ivpose.interval.core import (
     scale,
     sin,
     sin_rev,
-    sqr,
     sub,
 )
 from ivpose.interval.fpu import round_to_nearest
@@ -71,6 +70,7 @@ from ivpose.interval.rounding import (
     sub_down,
 )
 from ivpose.model.camera import Camera
+from ivpose.sets.undistortion import undistort_boxes
 
 INF = math.inf
 X, Y, Z, ROLL, PITCH, YAW = range(6)
@@ -202,164 +202,21 @@ def monotone_radius(distortion: np.ndarray, r_cap: float = 3.0) -> float:
     return fold_radius(distortion, r_cap)[1]
 
 
-@njit(cache=True, error_model="numpy")
-def distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3):
-    """Interval radial factor and tangential terms over the cell [a] x [b]."""
-    a2l, a2h = sqr(al, ah)
-    b2l, b2h = sqr(bl, bh)
-    r2l, r2h = add(a2l, a2h, b2l, b2h)
-    # Horner: 1 + r2 (k1 + r2 (k2 + r2 k3))
-    tl, th = scale(k3, r2l, r2h)
-    tl, th = add(tl, th, k2, k2)
-    tl, th = mul(tl, th, r2l, r2h)
-    tl, th = add(tl, th, k1, k1)
-    tl, th = mul(tl, th, r2l, r2h)
-    radl, radh = add(tl, th, 1.0, 1.0)
-    abl, abh = mul(al, ah, bl, bh)
-    # tangential a: 2 p1 a b + p2 (r2 + 2 a²); b: p1 (r2 + 2 b²) + 2 p2 a b
-    u1l, u1h = scale(2.0 * p1, abl, abh)
-    tmpl, tmph = scale(2.0, a2l, a2h)
-    sl, sh = add(r2l, r2h, tmpl, tmph)
-    u2l, u2h = scale(p2, sl, sh)
-    tal, tah = add(u1l, u1h, u2l, u2h)
-    tmpl, tmph = scale(2.0, b2l, b2h)
-    sl, sh = add(r2l, r2h, tmpl, tmph)
-    v1l, v1h = scale(p1, sl, sh)
-    v2l, v2h = scale(2.0 * p2, abl, abh)
-    tbl, tbh = add(v1l, v1h, v2l, v2h)
-    return radl, radh, tal, tah, tbl, tbh
-
-
-@njit(cache=True, error_model="numpy")
-def _contract_undistort(cell, adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max):
-    """Fixed-point contraction of a cell with a·rad + ta ∈ [ad], b·rad + tb ∈ [bd].
-
-    Cells entirely outside the model's disk ``a² + b² <= r_max²`` are dropped:
-    the corners of the square ``|a|, |b| <= r_max`` lie past the fold of a
-    lens with negative high-order terms and would map back into the image.
-    """
-    for _ in range(8):
-        al, ah, bl, bh = cell[0], cell[1], cell[2], cell[3]
-        a2l, _ = sqr(al, ah)
-        b2l, _ = sqr(bl, bh)
-        if add_down(a2l, b2l) > r_max * r_max * (1.0 + 1e-15):
-            return False
-        radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
-        # forward check and backward: a ∈ ([ad] - ta) / rad
-        nl, nh = sub(adl, adh, tal, tah)
-        nl, nh = div(nl, nh, radl, radh)
-        nal, nah = intersect(al, ah, nl, nh)
-        if is_empty(nal, nah):
-            return False
-        nl, nh = sub(bdl, bdh, tbl, tbh)
-        nl, nh = div(nl, nh, radl, radh)
-        nbl, nbh = intersect(bl, bh, nl, nh)
-        if is_empty(nbl, nbh):
-            return False
-        shrink = (ah - al) - (nah - nal) + (bh - bl) - (nbh - nbl)
-        cell[0], cell[1], cell[2], cell[3] = nal, nah, nbl, nbh
-        if shrink <= 1e-3 * ((nah - nal) + (nbh - nbl)):
-            break
-    # final forward check of the distortion image of the cell
-    al, ah, bl, bh = cell[0], cell[1], cell[2], cell[3]
-    radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
-    tmpl, tmph = mul(al, ah, radl, radh)
-    ul, uh = add(tmpl, tmph, tal, tah)
-    tmpl, tmph = mul(bl, bh, radl, radh)
-    vl, vh = add(tmpl, tmph, tbl, tbh)
-    return not (uh < adl or ul > adh or vh < bdl or vl > bdh)
-
-
-@njit(cache=True, error_model="numpy")
-def _undistort_side(adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max, tol, max_cells, side):
-    """One side of the hull of the preimage, by best-first branch and bound.
-
-    ``side`` 0, 1, 2, 3: lower a, upper a, lower b, upper b. The work list is
-    ordered by the cell's bound on that side (smallest lower bound first for
-    a lower side, largest upper bound first for an upper side); a contracted
-    cell narrower than ``tol`` is pushed back as final, and the first final
-    cell popped gives the bound: every other cell, and hence every point of
-    the preimage, is on the inner side of it. On budget exhaustion the best
-    bound of the remaining list is returned (still sound, less tight).
-    Returns ``±inf`` on the outer side when the preimage is empty.
-    """
-    cells = np.empty((max_cells + 4, 4))
-    final = np.zeros(max_cells + 4, dtype=np.bool_)
-    cells[0, 0], cells[0, 1], cells[0, 2], cells[0, 3] = -r_max, r_max, -r_max, r_max
-    n = 1
-    used = 0
-    upper = side % 2 == 1
-    while n > 0:
-        best = 0
-        for i in range(1, n):
-            if upper:
-                if cells[i, side] > cells[best, side]:
-                    best = i
-            elif cells[i, side] < cells[best, side]:
-                best = i
-        if final[best] or used >= max_cells:
-            return cells[best, side]
-        cell = cells[best].copy()
-        n -= 1
-        cells[best] = cells[n]
-        final[best] = final[n]
-        used += 1
-        if not _contract_undistort(cell, adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max):
-            continue
-        wa = cell[1] - cell[0]
-        wb = cell[3] - cell[2]
-        if max(wa, wb) <= tol:
-            cells[n] = cell
-            final[n] = True
-            n += 1
-            continue
-        cells[n] = cell
-        cells[n + 1] = cell
-        if wa >= wb:
-            m = 0.5 * (cell[0] + cell[1])
-            cells[n, 1] = m
-            cells[n + 1, 0] = m
-        else:
-            m = 0.5 * (cell[2] + cell[3])
-            cells[n, 3] = m
-            cells[n + 1, 2] = m
-        final[n] = False
-        final[n + 1] = False
-        n += 2
-    return -INF if upper else INF
-
-
-@njit(cache=True, error_model="numpy")
-def _undistort_box(adl, adh, bdl, bdh, dist, r_max, tol, max_cells):
-    """Hull of {(a, b) in [-r_max, r_max]² : D(a, b) ∈ [ad] × [bd]}.
-
-    Each of the four sides is bounded by its own best-first branch and bound
-    (:func:`_undistort_side`), which refines only the cells that can still
-    move that side: a depth-first paving of the whole preimage boundary down
-    to ``tol`` ran out of its cell budget on ordinary lenses and then
-    returned almost the whole domain.
-    """
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    hl = np.empty(4)
-    for side in range(4):
-        hl[side] = _undistort_side(
-            adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max, tol, max_cells, side
-        )
-    return hl
-
-
 @round_to_nearest
 def undistort_pixel_box(
     camera: Camera, uv: np.ndarray, pixel_bound: float, tol: float = 1e-9
 ) -> np.ndarray:
     """Enclosures ``[a_lo, a_hi, b_lo, b_hi]`` (k, 4) of undistorted normalized coordinates.
 
-    For each detection ``(u, v)``, every point whose OpenCV projection lies in
-    ``[u ± pixel_bound] × [v ± pixel_bound]`` has pinhole normalized
-    coordinates ``(X/Z, Y/Z)`` inside the returned box. Without distortion
-    this is the affine map of the pixel box (outward rounded); with
-    distortion, a 2-D interval paving of the inverse image (sound; never
-    ``cv2.undistortPoints``, whose iteration carries no guarantee).
+    For each detection ``(u, v)``, every point of the disk
+    ``a² + b² <= monotone_radius(camera.distortion)²`` whose OpenCV projection
+    lies in ``[u ± pixel_bound] × [v ± pixel_bound]`` has pinhole normalized
+    coordinates ``(X/Z, Y/Z)`` inside the returned box (a row with ``lo > hi``
+    when there is none). Without distortion this is the affine map of the
+    pixel box (outward rounded); with distortion, the Krawczyk enclosure of
+    the inverse lens map of :func:`ivpose.sets.undistortion.undistort_boxes`
+    (sound; never ``cv2.undistortPoints``, whose iteration carries no
+    guarantee). ``tol``: see there.
 
     Every number is taken as the decimal it was read from, known only to
     within its neighbouring doubles (:func:`~ivpose.interval.rounding.decimal_box`):
@@ -367,14 +224,25 @@ def undistort_pixel_box(
     intervals, and the distorted box is widened by the largest effect of the
     coefficients' reading error over the domain (:func:`camera_model_errors`).
     """
+    out = distorted_pixel_boxes(camera, uv, pixel_bound)
+    if camera.has_distortion and out.shape[0]:
+        out = undistort_boxes(out, camera.distortion, camera_model_errors(camera).r_max, tol)
+    return out
+
+
+@round_to_nearest
+def distorted_pixel_boxes(camera: Camera, uv: np.ndarray, pixel_bound: float) -> np.ndarray:
+    """Boxes (k, 4) of the distorted normalized coordinates of the detections' pixel boxes.
+
+    ``(decimal_box(u, pixel_bound) - [cx]) / [fx]`` and the same in ``v``,
+    outward rounded, widened by the distortion coefficients' reading error
+    (see :func:`undistort_pixel_box`); the input of
+    :func:`~ivpose.sets.undistortion.undistort_boxes`.
+    """
     uv = np.atleast_2d(np.asarray(uv, float)).reshape(-1, 2)
     model = camera_model_errors(camera)
     widen = model.distortion if camera.has_distortion else 0.0
-    out = _normalized_pixel_boxes(uv, pixel_bound, model.intr_lo, model.intr_hi, widen)
-    if camera.has_distortion:
-        for i in range(out.shape[0]):
-            out[i] = _undistort_box(*out[i], camera.distortion, model.r_max, tol, 20000)
-    return out
+    return _normalized_pixel_boxes(uv, pixel_bound, model.intr_lo, model.intr_hi, widen)
 
 
 @njit(cache=True, error_model="numpy")

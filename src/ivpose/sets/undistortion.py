@@ -8,25 +8,28 @@ Brown–Conrady map (OpenCV's ``k1, k2, p1, p2, k3``)::
     D(a, b) = (a rad + ta, b rad + tb),   rad = 1 + k1 s + k2 s² + k3 s³,  s = a² + b²,
     ta = 2 p1 a b + p2 (s + 2 a²),        tb = p1 (s + 2 b²) + 2 p2 a b.
 
-:func:`undistort_pixel_box` returns a box enclosing every undistorted point
-``(a, b)`` of the model's domain of validity, the disk ``a² + b² <= r_max²``
-(``r_max`` from :func:`ivpose.sets.contractors.monotone_radius`; points past it are
-assumed not to be detected, see ``docs/solver.md``), with ``D(a, b) ∈ [P]``.
-It is the same enclosure as the branch and bound of
-:func:`ivpose.sets.contractors.undistort_pixel_box`, in microseconds instead of
-milliseconds, by these steps, each sound on its own (all arithmetic is
-outward rounded with :mod:`ivpose.interval.core`):
+:func:`undistort_boxes` returns, for each ``[P]``, a box enclosing every
+undistorted point ``(a, b)`` of the model's domain of validity, the disk
+``a² + b² <= r_max²`` (``r_max`` from
+:func:`ivpose.sets.contractors.monotone_radius`; points past it are assumed
+not to be detected, see ``docs/solver.md``), with ``D(a, b) ∈ [P]``. The
+frame constraints get it through
+:func:`ivpose.sets.contractors.undistort_pixel_box`. It is the hull that the
+previous 2-D branch and bound (:func:`paving_undistort_boxes`, kept as a
+reference) found in milliseconds, in microseconds, by these steps, each
+sound on its own (all arithmetic is outward rounded with
+:mod:`ivpose.interval.core`):
 
 1. **Initial box.** ``|t(a, b)| <= c_t s`` for a constant ``c_t`` of ``p1,
-   p2``, so every preimage has its radius ``r`` in the set where
-   ``|rad(r²)| r ± c_t r²`` can reach ``|[P]|``: a one-dimensional branch and
-   prune over ``[0, r_max]`` gives ``[r]``, and then
-   ``a ∈ ([Pa] ± ca r²) / rad([r]²)``, ``b`` likewise.
+   p2``, so a preimage at radius ``r`` has
+   ``|rad(r²)| r - c_t r² <= |p| <= |rad(r²)| r + c_t r²``. A per-lens table
+   of interval bounds of both sides on 512 cells of ``[0, r_max]`` (with
+   prefix maxima and suffix minima, searched by bisection) gives ``[r]``,
+   then ``a ∈ ([Pa] ± ca r²) / rad([r]²)``, ``b`` likewise.
 2. **Contraction.** The fixed-point form ``a = (Pa - ta) / rad``,
-   ``b = (Pb - tb) / rad`` (intersected with the box, cells outside the disk
-   dropped), then the Krawczyk operator
-   ``K(X) = x̃ - C (D(x̃) - [P]) + (I - C J(X)) (X - x̃)``, ``C ≈ J(x̃)⁻¹``, which
-   keeps every solution in ``X``.
+   ``b = (Pb - tb) / rad`` (boxes outside the disk dropped) and the
+   Krawczyk operator ``K(X) = x̃ - C (D(x̃) - [P]) + (I - C J(X)) (X - x̃)``,
+   ``C ≈ J(x̃)⁻¹``, which keeps every solution in ``X``.
 3. **Exact hull where the map is proven regular.** If ``‖I - C J(X)‖∞ < 1``
    (every matrix of the interval Jacobian ``J(X)`` is then regular, so ``D``
    is injective on the convex box ``X`` and a local diffeomorphism) and ``X``
@@ -36,10 +39,11 @@ outward rounded with :mod:`ivpose.interval.core`):
    of the relevant entry of ``adj(J)`` is constant over its enclosure, the
    coordinate is monotone and its extreme is at an end, a corner of ``[P]``,
    whose preimage is enclosed to a few ulps by an ε-inflated Krawczyk test
-   (``K(X_ε) ⊆ X_ε`` proves a solution there, unique in ``X``). Only edge
-   segments where monotonicity cannot be proven (a preimage curve tangent to
-   a side of the hull) are bisected, best first, until the side is known to
-   ``tol``.
+   (``K(X_ε) ⊆ X_ε`` proves a solution there, unique in ``X``). Where it is
+   not (an edge crossing an axis: the curve is tangent to a side of the
+   hull), the interior extremes are the zeros of
+   ``G = (D_w - p_w, J12)``, enclosed by Krawczyk on ``G``; segments where
+   that fails are bisected, best first, until the side is known to ``tol``.
 4. **Elsewhere** (near the fold of the lens, where ``J`` becomes singular,
    or when the box reaches the disk's rim) the pixel box is bisected and
    steps 2–3 are applied to the halves, within a budget; a half that stays
@@ -47,7 +51,8 @@ outward rounded with :mod:`ivpose.interval.core`):
 
 Why by hand: no library encloses the inverse of a parametric polynomial map
 over a box with outward rounding in compiled code (codac's ``CtcInverse``
-on the whole disk is what the old paving did, at milliseconds per box).
+on cells of the disk is what the previous branch and bound did, at
+milliseconds per box).
 """
 
 from __future__ import annotations
@@ -58,20 +63,26 @@ import math
 import numpy as np
 from numba import njit
 
-from ivpose.interval.core import add, div, iabs, intersect, mul, neg, scale, sqr, sqrt, sub
-from ivpose.interval.fpu import ensure_round_to_nearest
+from ivpose.interval.core import (
+    add,
+    div,
+    iabs,
+    intersect,
+    is_empty,
+    mul,
+    neg,
+    scale,
+    sqr,
+    sqrt,
+    sub,
+)
+from ivpose.interval.fpu import round_to_nearest
 from ivpose.interval.rounding import (
     add_down,
     add_up,
-    div_down,
-    div_up,
     mul_down,
     mul_up,
-    sub_down,
-    sub_up,
 )
-from ivpose.model.camera import Camera
-from ivpose.sets.contractors import distortion_terms, monotone_radius
 
 INF = math.inf
 
@@ -134,6 +145,34 @@ def _lens_constants(dist, r_max):
 # ---------------------------------------------------------------------------
 # The lens map, its derivatives, in interval and in point arithmetic
 # ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3):
+    """Interval radial factor and tangential terms over the cell [a] x [b]."""
+    a2l, a2h = sqr(al, ah)
+    b2l, b2h = sqr(bl, bh)
+    r2l, r2h = add(a2l, a2h, b2l, b2h)
+    # Horner: 1 + r2 (k1 + r2 (k2 + r2 k3))
+    tl, th = scale(k3, r2l, r2h)
+    tl, th = add(tl, th, k2, k2)
+    tl, th = mul(tl, th, r2l, r2h)
+    tl, th = add(tl, th, k1, k1)
+    tl, th = mul(tl, th, r2l, r2h)
+    radl, radh = add(tl, th, 1.0, 1.0)
+    abl, abh = mul(al, ah, bl, bh)
+    # tangential a: 2 p1 a b + p2 (r2 + 2 a²); b: p1 (r2 + 2 b²) + 2 p2 a b
+    u1l, u1h = scale(2.0 * p1, abl, abh)
+    tmpl, tmph = scale(2.0, a2l, a2h)
+    sl, sh = add(r2l, r2h, tmpl, tmph)
+    u2l, u2h = scale(p2, sl, sh)
+    tal, tah = add(u1l, u1h, u2l, u2h)
+    tmpl, tmph = scale(2.0, b2l, b2h)
+    sl, sh = add(r2l, r2h, tmpl, tmph)
+    v1l, v1h = scale(p1, sl, sh)
+    v2l, v2h = scale(2.0 * p2, abl, abh)
+    tbl, tbh = add(v1l, v1h, v2l, v2h)
+    return radl, radh, tal, tah, tbl, tbh
 
 
 @njit(cache=True, error_model="numpy")
@@ -961,19 +1000,6 @@ def _undistort_one(P0, L, T, tol, stack, items, cache, state):
 
 
 @njit(cache=True, error_model="numpy")
-def _normalized_boxes(uv, p, cx, cy, fx, fy):
-    """Outward-rounded ``((u ± p) - cx) / fx`` and ``((v ± p) - cy) / fy`` per row."""
-    out = np.empty((uv.shape[0], 4))
-    for i in range(uv.shape[0]):
-        u, v = uv[i, 0], uv[i, 1]
-        out[i, 0] = div_down(sub_down(sub_down(u, p), cx), fx)
-        out[i, 1] = div_up(sub_up(add_up(u, p), cx), fx)
-        out[i, 2] = div_down(sub_down(sub_down(v, p), cy), fy)
-        out[i, 3] = div_up(sub_up(add_up(v, p), cy), fy)
-    return out
-
-
-@njit(cache=True, error_model="numpy")
 def _undistort_boxes(P, L, T, tol):
     """Steps 1-4 for every row of ``P`` (k, 4); the hulls (k, 4), ``lo > hi`` when empty."""
     stack = np.empty((_NODE_BUDGET + 2, 8))
@@ -991,45 +1017,187 @@ def _undistort_boxes(P, L, T, tol):
 
 
 @functools.lru_cache(maxsize=64)
-def _lens_tables(distortion: tuple) -> tuple[tuple, np.ndarray]:
+def _lens_tables(distortion: tuple, r_max: float) -> tuple[tuple, np.ndarray]:
     """Constants (a tuple) and radius table of a lens (cached: one per camera)."""
-    r_max = float(monotone_radius(np.array(distortion)))
     L = _lens_constants(np.array(distortion, float), r_max)
     return tuple(L.tolist()), _radius_table(L, _RADIUS_CELLS)
 
 
-def undistort_pixel_box(
-    camera: Camera, uv: np.ndarray, pixel_bound: float, tol: float = 1e-9
+@round_to_nearest
+def undistort_boxes(
+    boxes: np.ndarray, distortion: np.ndarray, r_max: float, tol: float = 1e-9
 ) -> np.ndarray:
-    """Enclosures ``[a_lo, a_hi, b_lo, b_hi]`` (k, 4) of undistorted normalized coordinates.
-
-    For each detection ``(u, v)``, every point of the disk
-    ``a² + b² <= monotone_radius(camera.distortion)²`` whose OpenCV projection
-    lies in ``[u ± pixel_bound] × [v ± pixel_bound]`` has its pinhole
-    normalized coordinates ``(X/Z, Y/Z)`` inside the returned box (a row with
-    ``lo > hi`` when there is none). Without distortion this is the affine
-    map of the pixel box (outward rounded).
+    """Hulls ``[a_lo, a_hi, b_lo, b_hi]`` (k, 4) of the preimages of distorted boxes.
 
     Parameters
     ----------
-    camera : Camera
-    uv : ndarray, shape (k, 2) or (2,)
-        Detected pixels.
-    pixel_bound : float
-        Half-width of the pixel box, pixels.
+    boxes : ndarray, shape (k, 4)
+        Boxes ``[P]`` of distorted normalized coordinates (``a_lo, a_hi,
+        b_lo, b_hi``), e.g. :func:`ivpose.sets.contractors.distorted_pixel_boxes`.
+    distortion : ndarray, shape (5,)
+        ``k1, k2, p1, p2, k3``.
+    r_max : float
+        Radius of the domain (:func:`ivpose.sets.contractors.monotone_radius`).
     tol : float
-        Slack allowed on a side of the hull that is not reached at a corner
-        of the pixel box or at a critical point of an edge (normalized
+        Slack allowed on a side of a hull that is reached neither at a
+        corner of ``[P]`` nor at a critical point of an edge (normalized
         units); sides reached there, the usual case, are exact to a few ulps.
 
     Returns
     -------
     ndarray, shape (k, 4)
+        Every ``(a, b)`` with ``a² + b² <= r_max²`` and ``D(a, b) ∈ [P]`` is
+        in its row; ``lo > hi`` when there is none.
     """
-    ensure_round_to_nearest()  # the error-free directed rounding needs it
-    uv = np.atleast_2d(np.asarray(uv, float)).reshape(-1, 2)
-    boxes = _normalized_boxes(uv, float(pixel_bound), camera.cx, camera.cy, camera.fx, camera.fy)
-    if not camera.has_distortion or boxes.shape[0] == 0:
-        return boxes
-    L, T = _lens_tables(tuple(camera.distortion.tolist()))
+    boxes = np.ascontiguousarray(boxes, dtype=float).reshape(-1, 4)
+    dist = tuple(float(k) for k in np.asarray(distortion, float).reshape(5))
+    L, T = _lens_tables(dist, float(r_max))
     return _undistort_boxes(boxes, L, T, float(tol))
+
+
+# ---------------------------------------------------------------------------
+# Reference: the previous enclosure, a 2-D interval branch and bound (ms per box)
+# ---------------------------------------------------------------------------
+# Kept as the oracle of tests/sets/test_undistortion.py and the "before" of
+# benchmarks/bench_undistort.py; the frame constraints use undistort_boxes.
+
+
+@njit(cache=True, error_model="numpy")
+def _contract_undistort(cell, adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max):
+    """Fixed-point contraction of a cell with a·rad + ta ∈ [ad], b·rad + tb ∈ [bd].
+
+    Cells entirely outside the model's disk ``a² + b² <= r_max²`` are dropped:
+    the corners of the square ``|a|, |b| <= r_max`` lie past the fold of a
+    lens with negative high-order terms and would map back into the image.
+    """
+    for _ in range(8):
+        al, ah, bl, bh = cell[0], cell[1], cell[2], cell[3]
+        a2l, _ = sqr(al, ah)
+        b2l, _ = sqr(bl, bh)
+        if add_down(a2l, b2l) > r_max * r_max * (1.0 + 1e-15):
+            return False
+        radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
+        # forward check and backward: a ∈ ([ad] - ta) / rad
+        nl, nh = sub(adl, adh, tal, tah)
+        nl, nh = div(nl, nh, radl, radh)
+        nal, nah = intersect(al, ah, nl, nh)
+        if is_empty(nal, nah):
+            return False
+        nl, nh = sub(bdl, bdh, tbl, tbh)
+        nl, nh = div(nl, nh, radl, radh)
+        nbl, nbh = intersect(bl, bh, nl, nh)
+        if is_empty(nbl, nbh):
+            return False
+        shrink = (ah - al) - (nah - nal) + (bh - bl) - (nbh - nbl)
+        cell[0], cell[1], cell[2], cell[3] = nal, nah, nbl, nbh
+        if shrink <= 1e-3 * ((nah - nal) + (nbh - nbl)):
+            break
+    # final forward check of the distortion image of the cell
+    al, ah, bl, bh = cell[0], cell[1], cell[2], cell[3]
+    radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
+    tmpl, tmph = mul(al, ah, radl, radh)
+    ul, uh = add(tmpl, tmph, tal, tah)
+    tmpl, tmph = mul(bl, bh, radl, radh)
+    vl, vh = add(tmpl, tmph, tbl, tbh)
+    return not (uh < adl or ul > adh or vh < bdl or vl > bdh)
+
+
+@njit(cache=True, error_model="numpy")
+def _undistort_side(adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max, tol, max_cells, side):
+    """One side of the hull of the preimage, by best-first branch and bound.
+
+    ``side`` 0, 1, 2, 3: lower a, upper a, lower b, upper b. The work list is
+    ordered by the cell's bound on that side (smallest lower bound first for
+    a lower side, largest upper bound first for an upper side); a contracted
+    cell narrower than ``tol`` is pushed back as final, and the first final
+    cell popped gives the bound: every other cell, and hence every point of
+    the preimage, is on the inner side of it. On budget exhaustion the best
+    bound of the remaining list is returned (still sound, less tight).
+    Returns ``±inf`` on the outer side when the preimage is empty.
+    """
+    cells = np.empty((max_cells + 4, 4))
+    final = np.zeros(max_cells + 4, dtype=np.bool_)
+    cells[0, 0], cells[0, 1], cells[0, 2], cells[0, 3] = -r_max, r_max, -r_max, r_max
+    n = 1
+    used = 0
+    upper = side % 2 == 1
+    while n > 0:
+        best = 0
+        for i in range(1, n):
+            if upper:
+                if cells[i, side] > cells[best, side]:
+                    best = i
+            elif cells[i, side] < cells[best, side]:
+                best = i
+        if final[best] or used >= max_cells:
+            return cells[best, side]
+        cell = cells[best].copy()
+        n -= 1
+        cells[best] = cells[n]
+        final[best] = final[n]
+        used += 1
+        if not _contract_undistort(cell, adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max):
+            continue
+        wa = cell[1] - cell[0]
+        wb = cell[3] - cell[2]
+        if max(wa, wb) <= tol:
+            cells[n] = cell
+            final[n] = True
+            n += 1
+            continue
+        cells[n] = cell
+        cells[n + 1] = cell
+        if wa >= wb:
+            m = 0.5 * (cell[0] + cell[1])
+            cells[n, 1] = m
+            cells[n + 1, 0] = m
+        else:
+            m = 0.5 * (cell[2] + cell[3])
+            cells[n, 3] = m
+            cells[n + 1, 2] = m
+        final[n] = False
+        final[n + 1] = False
+        n += 2
+    return -INF if upper else INF
+
+
+@njit(cache=True, error_model="numpy")
+def _undistort_box(adl, adh, bdl, bdh, dist, r_max, tol, max_cells):
+    """Hull of {(a, b) in [-r_max, r_max]² : D(a, b) ∈ [ad] × [bd]}.
+
+    Each of the four sides is bounded by its own best-first branch and bound
+    (:func:`_undistort_side`), which refines only the cells that can still
+    move that side: a depth-first paving of the whole preimage boundary down
+    to ``tol`` ran out of its cell budget on ordinary lenses and then
+    returned almost the whole domain.
+    """
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    hl = np.empty(4)
+    for side in range(4):
+        hl[side] = _undistort_side(
+            adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max, tol, max_cells, side
+        )
+    return hl
+
+
+@round_to_nearest
+def paving_undistort_boxes(
+    boxes: np.ndarray,
+    distortion: np.ndarray,
+    r_max: float,
+    tol: float = 1e-9,
+    max_cells: int = 20000,
+) -> np.ndarray:
+    """The same hulls as :func:`undistort_boxes` by the previous branch and bound.
+
+    Each side of the hull of ``{(a, b) : a² + b² <= r_max², D(a, b) ∈ [P]}``
+    by its own best-first branch and bound on cells of ``[-r_max, r_max]²``
+    (:func:`_undistort_side`), down to cells narrower than ``tol``; about
+    10 ms per box. Reference only.
+    """
+    boxes = np.ascontiguousarray(boxes, dtype=float).reshape(-1, 4)
+    dist = np.asarray(distortion, float).reshape(5)
+    out = np.empty_like(boxes)
+    for i in range(boxes.shape[0]):
+        out[i] = _undistort_box(*boxes[i], dist, float(r_max), tol, max_cells)
+    return out

@@ -92,10 +92,10 @@ from ivpose.interval.rounding import add_up, decimal_up, div_up, sub_down
 from ivpose.model.camera import Camera, normalized_to_pixels, pixels_to_normalized
 from ivpose.sets.contractors import (
     camera_model_errors,
-    distortion_terms,
     landmark_boxes,
     rotation_margins,
 )
+from ivpose.sets.undistortion import distortion_terms
 
 # ----------------------------------------------------------------------------
 # Detector
