@@ -176,10 +176,9 @@ def test_encloses_every_exact_preimage_sample(seed: int) -> None:
 @pytest.mark.parametrize("seed", range(4))
 def test_as_tight_as_the_paving_and_never_narrower(seed: int) -> None:
     """Where the paving is exact (a side within 1e-8 of a feasible sample) the new side is
-    not inside it; well inside the disk the new side is not outside it by more than 1e-8."""
+    not inside it, and no new side is outside the paving's by more than 1e-8."""
     rng = np.random.default_rng(100 + seed)
     cam = DISTORTED_CAMERA if seed == 0 else random_lens_camera(rng)
-    r_max = monotone_radius(cam.distortion)
     n = 12
     uv = np.column_stack([rng.uniform(0, cam.width, n), rng.uniform(0, cam.height, n)])
     pb = rng.uniform(0.5, 5.0)
@@ -193,8 +192,7 @@ def test_as_tight_as_the_paving_and_never_narrower(seed: int) -> None:
         old_exact = np.abs(old[i] - extremes) <= 1e-8
         outer = np.array([-1.0, 1.0, -1.0, 1.0])  # +: outward
         assert np.all(((new[i] - old[i]) * outer >= -1e-8)[old_exact]), f"narrower ({seed}, {i})"
-        if np.max(np.hypot(a, b)) < 0.9 * r_max:
-            assert np.all((new[i] - old[i]) * outer <= 1e-8), f"looser ({seed}, {i})"
+        assert np.all((new[i] - old[i]) * outer <= 1e-8), f"looser ({seed}, {i})"
 
 
 def test_distorted_scenario_lens_tight_against_paving() -> None:
@@ -348,9 +346,12 @@ def test_boxes_at_the_fold_are_sound() -> None:
         a, b = exact_preimage_samples(rng, cam, uv[i, 0], uv[i, 1], pb)
         n_samples += a.size
         assert_encloses(enc[i], a, b, f"fold box {i}")
-        # not far off the exact paving either
+        # as tight as the paving (the same branch and bound, from the box of step 2)
         if old[i, 0] <= old[i, 1]:
-            assert np.all(np.abs(enc[i] - old[i]) < 0.05)
+            outer = np.array([-1.0, 1.0, -1.0, 1.0])
+            assert np.all((enc[i] - old[i]) * outer <= 1e-8), f"fold box {i}: looser"
+        else:
+            assert not (enc[i, 0] <= enc[i, 1] and enc[i, 2] <= enc[i, 3])
     assert n_samples > 1000
 
 

@@ -15,10 +15,9 @@ undistorted point ``(a, b)`` of the model's domain of validity, the disk
 not to be detected, see ``docs/solver.md``), with ``D(a, b) ∈ [P]``. The
 frame constraints get it through
 :func:`ivpose.sets.contractors.undistort_pixel_box`. It is the hull that the
-previous 2-D branch and bound (:func:`paving_undistort_boxes`, kept as a
-reference) found in milliseconds, in microseconds, by these steps, each
-sound on its own (all arithmetic is outward rounded with
-:mod:`ivpose.interval.core`):
+previous 2-D branch and bound (:func:`paving_undistort_boxes`) found in
+milliseconds, in microseconds, by these steps, each sound on its own (all
+arithmetic is outward rounded with :mod:`ivpose.interval.core`):
 
 1. **Initial box.** ``|t(a, b)| <= c_t s`` for a constant ``c_t`` of ``p1,
    p2``, so a preimage at radius ``r`` has
@@ -45,14 +44,16 @@ sound on its own (all arithmetic is outward rounded with
    ``G = (D_w - p_w, J12)``, enclosed by Krawczyk on ``G``; segments where
    that fails are bisected, best first, until the side is known to ``tol``.
 4. **Elsewhere** (near the fold of the lens, where ``J`` becomes singular,
-   or when the box reaches the disk's rim) the pixel box is bisected and
-   steps 2–3 are applied to the halves, within a budget; a half that stays
-   irregular contributes its contracted box.
+   or when the box reaches the disk's rim) each side of the hull by a
+   best-first branch and bound on cells of the box of step 2: cells outside
+   the disk dropped, the others contracted by the fixed-point form, the most
+   extreme refined first down to ``tol``. Started from the whole square
+   ``[-r_max, r_max]²`` this is the previous enclosure,
+   :func:`paving_undistort_boxes` (kept as a reference).
 
-Why by hand: no library encloses the inverse of a parametric polynomial map
-over a box with outward rounding in compiled code (codac's ``CtcInverse``
-on cells of the disk is what the previous branch and bound did, at
-milliseconds per box).
+Why by hand: no library of the project's stack (NumPy, SciPy, Numba; codac
+only as an oracle) encloses the inverse of a parametric polynomial map over
+a box in compiled, outward-rounded code.
 """
 
 from __future__ import annotations
@@ -68,7 +69,6 @@ from ivpose.interval.core import (
     div,
     iabs,
     intersect,
-    is_empty,
     mul,
     neg,
     scale,
@@ -90,8 +90,8 @@ INF = math.inf
 _RADIUS_CELLS = 512
 #: Pops of the best-first search over edge segments, per side of the hull (step 3).
 _SIDE_BUDGET = 64
-#: Sub-boxes of the pixel box contracted per detection in step 4.
-_NODE_BUDGET = 256
+#: Cells per side of the branch and bound of step 4.
+_BB_CELLS = 20000
 #: Half-width of the ε box around a Newton point, relative to ``max(1, |x|)``.
 _EPS_BOX = 1e-13
 
@@ -944,73 +944,139 @@ def _regular_hull(P, X, L, tol, J, CM, items, cache, state):
 
 
 # ---------------------------------------------------------------------------
+# Step 4: best-first branch and bound on cells of a box (near the fold)
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _bb_contract(cell, P, L):
+    """Fixed-point contraction of a cell (4,) with ``a rad + ta ∈ Pa``, ``b rad + tb ∈ Pb``.
+
+    False when the cell holds no preimage: outside the disk (the corners of
+    the square ``|a|, |b| <= r_max`` lie past the fold of a lens with
+    negative high-order terms and would map back into the image), emptied by
+    the contraction, or its image misses ``P``.
+    """
+    for _ in range(8):
+        X = (cell[0], cell[1], cell[2], cell[3])
+        Y = _fixed_point(X, P, L)
+        if not _is_box(Y):
+            return False
+        cell[0], cell[1], cell[2], cell[3] = Y
+        if _width(X) - _width(Y) <= 1e-3 * _width(Y):
+            break
+    D = _forward((cell[0], cell[1], cell[2], cell[3]), L)
+    return not (D[1] < P[0] or D[0] > P[1] or D[3] < P[2] or D[2] > P[3])
+
+
+@njit(cache=True, error_model="numpy")
+def _bb_side(P, L, tol, side, cell0, cells, final):
+    """One side of the hull of the preimage of ``P`` in the box ``cell0``, best first.
+
+    ``side`` 0, 1, 2, 3: lower a, upper a, lower b, upper b. The work list
+    (``cells``, ``final``: work space, its length is the budget) is ordered
+    by the cell's bound on that side (most extreme first); a contracted cell
+    narrower than ``tol`` is pushed back as final, and the first final cell
+    popped gives the bound: every other cell, and hence every preimage, is on
+    its inner side. On budget exhaustion the best bound of the remaining
+    list is returned (still sound, less tight). ``±inf`` on the outer side
+    when the preimage is empty.
+    """
+    max_cells = cells.shape[0] - 4
+    for k in range(4):
+        cells[0, k] = cell0[k]
+    final[0] = False
+    n = 1
+    used = 0
+    upper = side % 2 == 1
+    while n > 0:
+        best = 0
+        for i in range(1, n):
+            if upper:
+                if cells[i, side] > cells[best, side]:
+                    best = i
+            elif cells[i, side] < cells[best, side]:
+                best = i
+        if final[best] or used >= max_cells:
+            return cells[best, side]
+        cell = cells[best].copy()
+        n -= 1
+        cells[best] = cells[n]
+        final[best] = final[n]
+        used += 1
+        if not _bb_contract(cell, P, L):
+            continue
+        wa = cell[1] - cell[0]
+        wb = cell[3] - cell[2]
+        cells[n] = cell
+        if max(wa, wb) <= tol:
+            final[n] = True
+            n += 1
+            continue
+        cells[n + 1] = cell
+        if wa >= wb:
+            m = 0.5 * (cell[0] + cell[1])
+            cells[n, 1] = m
+            cells[n + 1, 0] = m
+        else:
+            m = 0.5 * (cell[2] + cell[3])
+            cells[n, 3] = m
+            cells[n + 1, 2] = m
+        final[n] = False
+        final[n + 1] = False
+        n += 2
+    return -INF if upper else INF
+
+
+@njit(cache=True, error_model="numpy")
+def _bb_hull(P, L, tol, cell0, cells, final):
+    """Hull of ``{(a, b) ∈ cell0 : a² + b² <= r_max², D(a, b) ∈ P}``, side by side.
+
+    Each side by its own branch and bound (:func:`_bb_side`), which refines
+    only the cells that can still move that side.
+    """
+    a_lo = _bb_side(P, L, tol, 0, cell0, cells, final)
+    a_hi = _bb_side(P, L, tol, 1, cell0, cells, final)
+    b_lo = _bb_side(P, L, tol, 2, cell0, cells, final)
+    b_hi = _bb_side(P, L, tol, 3, cell0, cells, final)
+    if not (a_lo <= a_hi and b_lo <= b_hi):
+        return _EMPTY
+    return a_lo, a_hi, b_lo, b_hi
+
+
+# ---------------------------------------------------------------------------
 # Driver: steps 1-4 for one pixel box, and the batch kernel
 # ---------------------------------------------------------------------------
 
 
 @njit(cache=True, error_model="numpy")
-def _hull(H, X):
-    if not _is_box(X):
-        return H
-    if not _is_box(H):
-        return X
-    return min(H[0], X[0]), max(H[1], X[1]), min(H[2], X[2]), max(H[3], X[3])
-
-
-@njit(cache=True, error_model="numpy")
-def _undistort_one(P0, L, T, tol, stack, items, cache, state):
-    """Hull of the preimages in the disk of the distorted box ``P0`` (``_EMPTY`` if none)."""
-    X = _initial_box(P0, L, T)
+def _undistort_one(P, L, T, tol, items, cache, state, cells, final):
+    """Hull of the preimages in the disk of the distorted box ``P`` (``_EMPTY`` if none)."""
+    X = _initial_box(P, L, T)
     if not _is_box(X):
         return _EMPTY
-    H = _EMPTY
-    for k in range(4):
-        stack[0, k] = P0[k]
-        stack[0, 4 + k] = X[k]
-    n = 1
-    nodes = 0
-    while n > 0:
-        n -= 1
-        P = (stack[n, 0], stack[n, 1], stack[n, 2], stack[n, 3])
-        X = (stack[n, 4], stack[n, 5], stack[n, 6], stack[n, 7])
-        nodes += 1
-        if nodes <= _NODE_BUDGET:
-            norm, X, J, CM = _contract(X, P, L)
-            if not _is_box(X):
-                continue
-            if norm < 1.0 and _in_open_disk(X, L):
-                known, Hn = _regular_hull(P, X, L, tol, J, CM, items, cache, state)
-                if known:
-                    H = _hull(H, Hn)
-                    continue
-            # step 4: bisect the distorted box; the halves start from X
-            v = 0 if (P[1] - P[0]) >= (P[3] - P[2]) else 1
-            mid = 0.5 * (P[2 * v] + P[2 * v + 1])
-            if nodes + n < _NODE_BUDGET and P[2 * v] < mid < P[2 * v + 1]:
-                for half in range(2):
-                    for k in range(4):
-                        stack[n, k] = P[k]
-                        stack[n, 4 + k] = X[k]
-                    stack[n, 2 * v + 1 - half] = mid
-                    n += 1
-                continue
-        # out of budget, or a point that stays irregular: its (sound) enclosure X
-        H = _hull(H, X)
-    return H
+    norm, X, J, CM = _contract(X, P, L)
+    if not _is_box(X):
+        return _EMPTY
+    if norm < 1.0 and _in_open_disk(X, L):
+        known, H = _regular_hull(P, X, L, tol, J, CM, items, cache, state)
+        if known:
+            return H
+    return _bb_hull(P, L, tol, X, cells, final)  # step 4
 
 
 @njit(cache=True, error_model="numpy")
 def _undistort_boxes(P, L, T, tol):
     """Steps 1-4 for every row of ``P`` (k, 4); the hulls (k, 4), ``lo > hi`` when empty."""
-    stack = np.empty((_NODE_BUDGET + 2, 8))
     items = np.empty((2 * _SIDE_BUDGET + 8, 12))
     cache = np.empty((16, 6))
     state = np.zeros(12, dtype=np.int64)
+    cells = np.empty((_BB_CELLS + 4, 4))
+    final = np.zeros(_BB_CELLS + 4, dtype=np.bool_)
     out = np.empty_like(P)
     for i in range(P.shape[0]):
-        H = _undistort_one(
-            (P[i, 0], P[i, 1], P[i, 2], P[i, 3]), L, T, tol, stack, items, cache, state
-        )
+        box = (P[i, 0], P[i, 1], P[i, 2], P[i, 3])
+        H = _undistort_one(box, L, T, tol, items, cache, state, cells, final)
         for k in range(4):
             out[i, k] = H[k]
     return out
@@ -1056,128 +1122,22 @@ def undistort_boxes(
 
 
 # ---------------------------------------------------------------------------
-# Reference: the previous enclosure, a 2-D interval branch and bound (ms per box)
+# Reference: the previous enclosure (ms per box)
 # ---------------------------------------------------------------------------
-# Kept as the oracle of tests/sets/test_undistortion.py and the "before" of
-# benchmarks/bench_undistort.py; the frame constraints use undistort_boxes.
 
 
 @njit(cache=True, error_model="numpy")
-def _contract_undistort(cell, adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max):
-    """Fixed-point contraction of a cell with a·rad + ta ∈ [ad], b·rad + tb ∈ [bd].
-
-    Cells entirely outside the model's disk ``a² + b² <= r_max²`` are dropped:
-    the corners of the square ``|a|, |b| <= r_max`` lie past the fold of a
-    lens with negative high-order terms and would map back into the image.
-    """
-    for _ in range(8):
-        al, ah, bl, bh = cell[0], cell[1], cell[2], cell[3]
-        a2l, _ = sqr(al, ah)
-        b2l, _ = sqr(bl, bh)
-        if add_down(a2l, b2l) > r_max * r_max * (1.0 + 1e-15):
-            return False
-        radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
-        # forward check and backward: a ∈ ([ad] - ta) / rad
-        nl, nh = sub(adl, adh, tal, tah)
-        nl, nh = div(nl, nh, radl, radh)
-        nal, nah = intersect(al, ah, nl, nh)
-        if is_empty(nal, nah):
-            return False
-        nl, nh = sub(bdl, bdh, tbl, tbh)
-        nl, nh = div(nl, nh, radl, radh)
-        nbl, nbh = intersect(bl, bh, nl, nh)
-        if is_empty(nbl, nbh):
-            return False
-        shrink = (ah - al) - (nah - nal) + (bh - bl) - (nbh - nbl)
-        cell[0], cell[1], cell[2], cell[3] = nal, nah, nbl, nbh
-        if shrink <= 1e-3 * ((nah - nal) + (nbh - nbl)):
-            break
-    # final forward check of the distortion image of the cell
-    al, ah, bl, bh = cell[0], cell[1], cell[2], cell[3]
-    radl, radh, tal, tah, tbl, tbh = distortion_terms(al, ah, bl, bh, k1, k2, p1, p2, k3)
-    tmpl, tmph = mul(al, ah, radl, radh)
-    ul, uh = add(tmpl, tmph, tal, tah)
-    tmpl, tmph = mul(bl, bh, radl, radh)
-    vl, vh = add(tmpl, tmph, tbl, tbh)
-    return not (uh < adl or ul > adh or vh < bdl or vl > bdh)
-
-
-@njit(cache=True, error_model="numpy")
-def _undistort_side(adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max, tol, max_cells, side):
-    """One side of the hull of the preimage, by best-first branch and bound.
-
-    ``side`` 0, 1, 2, 3: lower a, upper a, lower b, upper b. The work list is
-    ordered by the cell's bound on that side (smallest lower bound first for
-    a lower side, largest upper bound first for an upper side); a contracted
-    cell narrower than ``tol`` is pushed back as final, and the first final
-    cell popped gives the bound: every other cell, and hence every point of
-    the preimage, is on the inner side of it. On budget exhaustion the best
-    bound of the remaining list is returned (still sound, less tight).
-    Returns ``±inf`` on the outer side when the preimage is empty.
-    """
+def _paving_boxes(P, L, tol, max_cells):
     cells = np.empty((max_cells + 4, 4))
     final = np.zeros(max_cells + 4, dtype=np.bool_)
-    cells[0, 0], cells[0, 1], cells[0, 2], cells[0, 3] = -r_max, r_max, -r_max, r_max
-    n = 1
-    used = 0
-    upper = side % 2 == 1
-    while n > 0:
-        best = 0
-        for i in range(1, n):
-            if upper:
-                if cells[i, side] > cells[best, side]:
-                    best = i
-            elif cells[i, side] < cells[best, side]:
-                best = i
-        if final[best] or used >= max_cells:
-            return cells[best, side]
-        cell = cells[best].copy()
-        n -= 1
-        cells[best] = cells[n]
-        final[best] = final[n]
-        used += 1
-        if not _contract_undistort(cell, adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max):
-            continue
-        wa = cell[1] - cell[0]
-        wb = cell[3] - cell[2]
-        if max(wa, wb) <= tol:
-            cells[n] = cell
-            final[n] = True
-            n += 1
-            continue
-        cells[n] = cell
-        cells[n + 1] = cell
-        if wa >= wb:
-            m = 0.5 * (cell[0] + cell[1])
-            cells[n, 1] = m
-            cells[n + 1, 0] = m
-        else:
-            m = 0.5 * (cell[2] + cell[3])
-            cells[n, 3] = m
-            cells[n + 1, 2] = m
-        final[n] = False
-        final[n + 1] = False
-        n += 2
-    return -INF if upper else INF
-
-
-@njit(cache=True, error_model="numpy")
-def _undistort_box(adl, adh, bdl, bdh, dist, r_max, tol, max_cells):
-    """Hull of {(a, b) in [-r_max, r_max]² : D(a, b) ∈ [ad] × [bd]}.
-
-    Each of the four sides is bounded by its own best-first branch and bound
-    (:func:`_undistort_side`), which refines only the cells that can still
-    move that side: a depth-first paving of the whole preimage boundary down
-    to ``tol`` ran out of its cell budget on ordinary lenses and then
-    returned almost the whole domain.
-    """
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
-    hl = np.empty(4)
-    for side in range(4):
-        hl[side] = _undistort_side(
-            adl, adh, bdl, bdh, k1, k2, p1, p2, k3, r_max, tol, max_cells, side
-        )
-    return hl
+    r = L[_RMAX]
+    out = np.empty_like(P)
+    for i in range(P.shape[0]):
+        box = (P[i, 0], P[i, 1], P[i, 2], P[i, 3])
+        H = _bb_hull(box, L, tol, (-r, r, -r, r), cells, final)
+        for k in range(4):
+            out[i, k] = H[k]
+    return out
 
 
 @round_to_nearest
@@ -1188,16 +1148,14 @@ def paving_undistort_boxes(
     tol: float = 1e-9,
     max_cells: int = 20000,
 ) -> np.ndarray:
-    """The same hulls as :func:`undistort_boxes` by the previous branch and bound.
+    """The hulls of :func:`undistort_boxes` by the previous enclosure, for reference.
 
-    Each side of the hull of ``{(a, b) : a² + b² <= r_max², D(a, b) ∈ [P]}``
-    by its own best-first branch and bound on cells of ``[-r_max, r_max]²``
-    (:func:`_undistort_side`), down to cells narrower than ``tol``; about
-    10 ms per box. Reference only.
+    Step 4 alone, from the whole square ``[-r_max, r_max]²``: a best-first
+    branch and bound per side down to cells narrower than ``tol``, about
+    10 ms per box. Kept as the oracle of ``tests/sets/test_undistortion.py``
+    and the "before" of ``benchmarks/bench_undistort.py``.
     """
     boxes = np.ascontiguousarray(boxes, dtype=float).reshape(-1, 4)
-    dist = np.asarray(distortion, float).reshape(5)
-    out = np.empty_like(boxes)
-    for i in range(boxes.shape[0]):
-        out[i] = _undistort_box(*boxes[i], dist, float(r_max), tol, max_cells)
-    return out
+    dist = tuple(float(k) for k in np.asarray(distortion, float).reshape(5))
+    L, _ = _lens_tables(dist, float(r_max))
+    return _paving_boxes(boxes, L, float(tol), int(max_cells))
