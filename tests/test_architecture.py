@@ -65,10 +65,11 @@ ALLOWED: dict[str, set[str]] = {
 }
 
 
-def _modules() -> dict[str, Path]:
+def _modules(root: Path = SRC) -> dict[str, Path]:
+    """Dotted name -> file of every module of the package under ``root``."""
     out = {}
-    for path in (SRC / PACKAGE).rglob("*.py"):
-        parts = list(path.relative_to(SRC).with_suffix("").parts)
+    for path in (root / PACKAGE).rglob("*.py"):
+        parts = list(path.relative_to(root).with_suffix("").parts)
         if parts[-1] == "__init__":
             parts = parts[:-1]
         out[".".join(parts)] = path
@@ -179,11 +180,7 @@ def test_the_checker_sees_a_planted_cycle_and_an_upward_import(tmp_path):
     (pkg / "__init__.py").write_text("")
     (pkg / "model" / "a.py").write_text("from ivpose.io import b\n")
     (pkg / "io" / "b.py").write_text("def f():\n    from ivpose.model import a\n")
-    mods = {}
-    for path in pkg.rglob("*.py"):
-        parts = list(path.relative_to(tmp_path).with_suffix("").parts)
-        parts = parts[:-1] if parts[-1] == "__init__" else parts
-        mods[".".join(parts)] = path
+    mods = _modules(tmp_path)
     g = {m: _imports(m, p, mods) for m, p in mods.items()}
     assert "ivpose.io.b" in g["ivpose.model.a"]
     assert "ivpose.model.a" in g["ivpose.io.b"]
