@@ -102,7 +102,8 @@ def test_hybrid_estimate_stays_in_the_domain_and_keeps_the_domains(flight):
         if not (e.ok and e.lo is not None):
             continue
         assert np.array_equal(h.lo, e.lo) and np.array_equal(h.hi, e.hi)
-        assert h.extra["hybrid_suspect"] or contains(h.lo, h.hi, h.estimate), (h.t, h.kind)
+        unclipped = h.extra["hybrid_suspect"] or h.extra["hybrid_conflict"]
+        assert unclipped or contains(h.lo, h.hi, h.estimate), (h.t, h.kind)
         assert [h.extra[c] for c in CENTRE_COLUMNS] == pytest.approx(list(e.estimate), abs=0)
         # the levels bound the hybrid's own error wherever the domain holds the truth
         truth = ds.truth_at(h.t)
@@ -112,21 +113,42 @@ def test_hybrid_estimate_stays_in_the_domain_and_keeps_the_domains(flight):
         n_ok += 1
     assert n_ok > 100
     assert sum(h.extra.get("hybrid_suspect", 0) for h in hyb) < 0.5 * n_ok
+    assert sum(h.extra.get("hybrid_conflict", 0) for h in hyb) < 0.05 * n_ok
     image = [h for h in hyb if h.kind == "image" and h.ok]
     assert all("hybrid_reinit" in h.extra for h in image)
 
 
-def test_hybrid_never_reads_ground_truth(flight):
+@pytest.mark.parametrize("smooth", [True, False])
+def test_hybrid_never_reads_ground_truth(flight, smooth):
     ds, blind, epochs = flight
-    a = run_hybrid(blind, epochs)
-    b = run_hybrid(ds, epochs)  # the same flight with ground truth and injected faults
+    a = run_hybrid(blind, epochs, smooth=smooth)
+    b = run_hybrid(ds, epochs, smooth=smooth)  # the same flight with truth and injected faults
     for x, y in zip(a, b, strict=True):
         assert (x.estimate is None and y.estimate is None) or np.array_equal(x.estimate, y.estimate)
 
 
+def test_smoothed_hybrid_is_more_accurate_than_the_causal_one_and_the_ekf():
+    """On a clean flight the smoother (which also reads later measurements) beats the causal
+    filter it smooths, which ties the EKF; the causal one at the last frame is the filter's."""
+    from ivpose.baselines.ekf import run_ekf
+    from ivpose.evaluation.score import score
+
+    ds = simulate("paper-clean", seed=1, duration=8.0)
+    blind = dataclasses.replace(ds, groundtruth=None, extras={})
+    epochs, _ = run_flight(blind, EstimatorConfig())
+    smoothed = run_hybrid(blind, epochs)
+    causal = run_hybrid(blind, epochs, smooth=False)
+    err = {k: score(ds, v).err2d_cm["mean"] for k, v in
+           (("smoothed", smoothed), ("causal", causal), ("ekf", run_ekf(blind)))}  # fmt: skip
+    assert err["smoothed"] < 0.9 * err["causal"] and err["smoothed"] < 0.9 * err["ekf"]
+    last = [i for i, e in enumerate(epochs) if e.kind == "image" and e.ok][-1]
+    assert np.array_equal(smoothed[last].estimate, causal[last].estimate)
+
+
 def test_cli_run_estimate_option(tmp_path):
     """--estimate hybrid (default) writes the hybrid in x..yaw and the centre in centre_*;
-    --estimate centre writes the centre; both carry protection levels; a bad value exits 2."""
+    --estimate hybrid-causal the unsmoothed filter; --estimate centre writes the centre; all
+    carry protection levels; a bad value exits 2."""
     from typer.testing import CliRunner
 
     from ivpose.cli import app
@@ -136,17 +158,21 @@ def test_cli_run_estimate_option(tmp_path):
     write_dataset(simulate("paper-clean", seed=2, duration=2.0), tmp_path / "ds")
     runner = CliRunner()
     out = {}
-    for opt in ([], ["--estimate", "centre"]):
-        name = "hybrid" if not opt else "centre"
+    for opt in ([], ["--estimate", "centre"], ["--estimate", "hybrid-causal"]):
+        name = "hybrid" if not opt else opt[1]
         res = runner.invoke(
             app, ["run", str(tmp_path / "ds"), "--out", str(tmp_path / name), "--quiet", *opt]
         )
         assert res.exit_code == 0, res.output
         out[name] = [e for e in read_results(tmp_path / name) if e.ok]
+    causal = out.pop("hybrid-causal")
+    pairs = zip(causal, out["hybrid"], strict=True)
+    assert any(not np.allclose(h.estimate, c.estimate) for h, c in pairs)
     for h, c in zip(out["hybrid"], out["centre"], strict=True):
         assert [h.extra[k] for k in CENTRE_COLUMNS] == pytest.approx(list(c.estimate), rel=1e-15)
         assert "centre_x" not in c.extra and all(k in c.extra for k in ("hpl", "vpl", "ypl"))
-        assert h.extra["hybrid_suspect"] or contains(h.lo, h.hi, h.estimate)
+        unclipped = h.extra["hybrid_suspect"] or h.extra["hybrid_conflict"]
+        assert unclipped or contains(h.lo, h.hi, h.estimate)
     assert any(not np.allclose(h.estimate, c.estimate) for h, c in zip(*out.values(), strict=True))
     bad = runner.invoke(app, ["run", str(tmp_path / "ds"), "--out", str(tmp_path / "x"),
                               "--estimate", "mean"])  # fmt: skip

@@ -328,16 +328,22 @@ class EKF:
 
     # -- prediction -------------------------------------------------------
 
-    def predict(self, dt: float, u: np.ndarray) -> None:
+    def predict(self, dt: float, u: np.ndarray) -> np.ndarray:
         """Propagate over ``dt`` seconds of constant input ``u = (v_b, w_b)``.
 
         Midpoint (RK2) sub-steps of at most ``config.max_step``;
         ``P <- F P F^T + Gamma Q_u Gamma^T`` with ``F = d x(t+dt) / d x(t)`` and
         ``Gamma = d x(t+dt) / d u`` the exact Jacobians of the discrete
         integration (``Gamma ~ G dt``: the input error is constant over the span).
+
+        Returns
+        -------
+        ndarray, shape (6, 6)
+            The transition Jacobian ``F`` of the span (the identity when
+            ``dt <= 0``), e.g. for a Rauch-Tung-Striebel smoother.
         """
         if dt <= 0.0:
-            return
+            return np.eye(6)
         u = np.asarray(u, float)
         n = max(1, math.ceil(dt / self.config.max_step - 1e-9))
         h = dt / n
@@ -360,6 +366,7 @@ class EKF:
         self.x = x
         self.P = F @ self.P @ F.T + gamma @ self.Q_u @ gamma.T
         self.P = 0.5 * (self.P + self.P.T)
+        return F
 
     # -- generic update ---------------------------------------------------
 

@@ -62,8 +62,9 @@ def run_command(
         Estimate,
         typer.Option(
             "--estimate",
-            help="Point estimate in x..yaw: hybrid (the EKF kept inside the guaranteed domain; "
-            "the centre goes to centre_* columns) or centre (the domain's centre).",
+            help="Point estimate in x..yaw: hybrid (the EKF kept inside the guaranteed domain, "
+            "smoothed over the flight; the centre goes to centre_* columns), hybrid-causal (the "
+            "same filter, not smoothed: what a live system has) or centre (the domain's centre).",
         ),
     ] = Estimate.HYBRID,
     eps_rel: float | None = typer.Option(
@@ -130,11 +131,11 @@ def run_command(
 
         epochs, stats = run_flight(ds, config, on_epoch=on_epoch)
     hybrid_s = 0.0
-    if estimate is Estimate.HYBRID:
+    if estimate is not Estimate.CENTRE:
         from ivpose.fusion.hybrid import run_hybrid
 
         t_h = time.perf_counter()
-        epochs = run_hybrid(ds, epochs)
+        epochs = run_hybrid(ds, epochs, smooth=estimate is Estimate.HYBRID)
         hybrid_s = time.perf_counter() - t_h
     add_protection_levels(epochs)
     duration = float(ds.frame_t[-1] - ds.frame_t[0]) if ds.n_frames > 1 else 0.0

@@ -376,7 +376,10 @@ def render(result: dict) -> str:
         "bound the error of the reported estimate whenever the domain holds the truth; "
         "*error > level* counts the ok epochs where the error exceeded one (only possible "
         "outside the guarantee). Fault rate: image epochs with an empty solution set (ivpose), "
-        "without an initialised filter (EKF) or without a PnP solution (PnP).",
+        "without an initialised filter (EKF) or without a PnP solution (PnP). The hybrid is the "
+        "same EKF kept inside the guaranteed domain and smoothed over the flight (RTS: each "
+        "epoch also uses the later measurements, which the causal EKF cannot; `ivpose run "
+        "--estimate hybrid-causal` reports the unsmoothed filter).",
         "",
         "## Fault detection (ivpose, ±1 mm)",
         "",

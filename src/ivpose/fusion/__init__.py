@@ -12,12 +12,15 @@ from enum import Enum
 class Estimate(str, Enum):
     """Which point estimate ``ivpose run`` writes in the ``x … yaw`` columns.
 
-    ``hybrid``: the EKF kept inside the guaranteed domain
-    (:func:`ivpose.fusion.hybrid.run_hybrid`); ``centre``: the centre of the
-    domain's hull (the spec's default).
+    ``hybrid``: the EKF kept inside the guaranteed domain and smoothed over
+    the flight (:func:`ivpose.fusion.hybrid.run_hybrid`); ``hybrid-causal``:
+    the same filter without the smoother (at each epoch, only the
+    measurements up to it: what a live system has); ``centre``: the centre
+    of the domain's hull (the spec's default).
     """
 
     HYBRID = "hybrid"
+    HYBRID_CAUSAL = "hybrid-causal"
     CENTRE = "centre"
 
     def __str__(self) -> str:

@@ -27,15 +27,25 @@ guaranteed and can be far from the truth, until its next restart). From such
 a frame on, and for ``hold`` frames after the last rejection (default 10,
 about 1.4 s at the paper's frame rate, chosen a priori), or until the set
 estimator restarts (a fault frame), the filter is neither projected nor
-re-initialised (``hybrid_suspect = 1``); its estimate is reported as is
-and may then lie outside the hull (the protection levels still bound its
-error whenever the hull holds the truth). Predict epochs get the last image
-state propagated with the measured velocities (:meth:`EKF.predict` on a copy)
-and projected into their own hull. Ground truth is never read.
+re-initialised (``hybrid_suspect = 1``).
 
-The reported estimate lies in the hull, so its error is within the
-protection levels whenever the domain holds the truth, and is the filter's
-whenever the filter agrees with the domain.
+**Reported estimate.** By default (``smooth=True``) the constrained filter's
+states are then smoothed over the whole flight by a Rauch-Tung-Striebel pass
+(:mod:`ivpose.fusion.smoother`; chains end at re-initialisations), which also
+uses the measurements after each epoch; predict epochs get the smoothed state
+at their own time. ``smooth=False`` reports the causal filter instead (what
+a live system has at each instant; predict epochs get the last image state
+propagated with the measured velocities). The reported state is then
+confronted with the epoch's hull once more: inside, it is reported as is;
+outside by at most ``n_sigma`` of its own standard deviations on every
+bounded coordinate, it is clipped into the hull (``hybrid_projected = 1``);
+outside by more, the two disagree beyond what the filter allows and one of
+them is wrong (a domain built on an out-of-bound detection that no gate
+caught, or a filter gone astray): the state is reported unclipped and the
+epoch says so (``hybrid_conflict = 1``). Suspect epochs are reported
+unclipped too. An estimate outside the hull is still covered by the
+protection levels (:mod:`ivpose.estimation.protection`) whenever the hull
+holds the truth. Ground truth is never read.
 
 Why a layer of its own (``fusion``): it needs both the set estimator's
 output (``estimation``) and the EKF (``baselines``), which are independent
@@ -54,8 +64,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf, velocity_segments
+from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf
 from ivpose.fusion import Estimate
+from ivpose.fusion.smoother import correct, filter_chains, propagate, rts_smooth, snapshot
 from ivpose.model.angles import TWO_PI, angle_contained, wrap_angle
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
@@ -174,23 +185,42 @@ class DomainConstraint:
                     ekf.x = proj
                     info["hybrid_projected"] = 1
         if ekf is not None:
-            self.states[i] = _snapshot(ekf)
+            self.states[i] = snapshot(ekf)
         return ekf, info
 
 
-def _snapshot(ekf: EKF) -> EKF:
-    """An independent copy of the filter's state (camera and configuration shared)."""
-    f = copy.copy(ekf)
-    f.x, f.P = ekf.x.copy(), ekf.P.copy()
-    return f
+class _Track:
+    """The filter's (or the smoother's) state at every epoch of the flight."""
 
+    def __init__(self, ds: Dataset, states: dict[int, EKF], filt: Sequence[Epoch], smooth: bool):
+        self.ds, self.states = ds, states
+        self.next: dict[int, int] = {}  # frame index -> next frame index of its chain
+        self.smoothed: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        if not smooth:
+            return
+        for chain in filter_chains(states, filt):
+            times = [float(ds.frame_t[i]) for i in chain]
+            got = rts_smooth(times, [states[i] for i in chain], ds.velocity)
+            self.smoothed.update(zip(chain, got, strict=True))
+            self.next.update(zip(chain[:-1], chain[1:], strict=True))
 
-def _propagate(ds: Dataset, ekf: EKF, t0: float, t: float) -> np.ndarray:
-    """The state of a copy of ``ekf`` (at ``t0``) predicted to ``t`` with the velocity rows."""
-    f = _snapshot(ekf)
-    for dt, u in velocity_segments(ds.velocity, t0, t):
-        f.predict(dt, u)
-    return f.x
+    def at_frame(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x, P)`` at frame ``i`` (smoothed when smoothing), ``None`` without a state."""
+        if i in self.smoothed:
+            return self.smoothed[i]
+        return (self.states[i].x, self.states[i].P) if i in self.states else None
+
+    def between(self, i: int, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(x, P)`` at ``t``, after frame ``i`` and before the next frame."""
+        if i not in self.states:
+            return None
+        t0 = float(self.ds.frame_t[i])
+        at_t, _ = propagate(self.states[i], self.ds.velocity, t0, t)
+        j = self.next.get(i)
+        if j is None:  # the filter's prediction: no later state of the same chain
+            return at_t.x, at_t.P
+        predicted, F = propagate(at_t, self.ds.velocity, t, float(self.ds.frame_t[j]))
+        return correct(at_t, predicted, F, *self.smoothed[j])
 
 
 def run_hybrid(
@@ -198,6 +228,7 @@ def run_hybrid(
     set_epochs: Sequence[Epoch],
     config: EKFConfig | None = None,
     n_sigma: float = 3.0,
+    smooth: bool = True,
 ) -> list[Epoch]:
     """The set estimator's epochs with the hybrid point estimate.
 
@@ -210,7 +241,13 @@ def run_hybrid(
     config : EKFConfig, optional
         EKF settings (default: from the dataset's bounds, as the baseline).
     n_sigma : float
-        Re-initialisation threshold (see :class:`DomainConstraint`).
+        Re-initialisation threshold (see :class:`DomainConstraint`), and the
+        largest gap to the hull, in the reported state's standard
+        deviations, that is clipped.
+    smooth : bool
+        Report the Rauch-Tung-Striebel smoothing of the constrained filter
+        over the whole flight (:mod:`ivpose.fusion.smoother`; it uses the
+        measurements after each epoch too) instead of the causal filter.
 
     Returns
     -------
@@ -218,12 +255,14 @@ def run_hybrid(
         Copies of ``set_epochs`` (same domains, statuses and extension
         columns). On ``ok`` epochs with a hull the estimate is the hybrid's,
         in the hull; ``centre_x … centre_yaw`` hold the set estimator's own
-        estimate (when it has one); ``hybrid_projected`` (1: the filter was
-        moved into the hull), ``hybrid_suspect`` (1: left unconstrained,
-        see :class:`DomainConstraint`; the estimate may lie outside the hull)
-        and, on image epochs, ``hybrid_reinit`` (1: it was re-initialised
-        from the domain). Where the filter has no state yet the set
-        estimator's estimate is kept.
+        estimate (when it has one); ``hybrid_projected`` (1: the reported
+        estimate was moved into the hull), ``hybrid_conflict`` (1: it lies
+        outside the hull by more than ``n_sigma`` of its standard
+        deviations and was left there), ``hybrid_suspect`` (1: left
+        unconstrained, see :class:`DomainConstraint`; the estimate may lie
+        outside the hull) and, on image epochs, ``hybrid_reinit`` (1: the
+        filter was re-initialised from the domain). Where the filter has no
+        state yet the set estimator's estimate is kept.
     """
     cfg = EKFConfig.from_bounds(ds.bounds) if config is None else config
     frame_index = {int(f): i for i, f in enumerate(ds.frame_ids)}
@@ -233,35 +272,39 @@ def run_hybrid(
         if e.kind == "image" and e.ok and e.lo is not None
     }
     hook = DomainConstraint(ds.camera, cfg, domains, n_sigma)
-    filt = {int(e.frame): e for e in run_ekf(ds, cfg, after_frame=hook)}
+    filt = run_ekf(ds, cfg, after_frame=hook)
+    track = _Track(ds, hook.states, filt, smooth)
     out: list[Epoch] = []
-    last: tuple[float, EKF] | None = None  # the latest image state before a predict epoch
-    suspect = False
+    last = -1  # index of the latest frame at or before the epoch
     for e in set_epochs:  # in time order (run_flight's order)
         new = copy.copy(e)
         new.extra = dict(e.extra)
         if e.kind == "image":
-            i = frame_index[int(e.frame)]
-            last = (float(ds.frame_t[i]), hook.states[i]) if i in hook.states else None
-            suspect = i in hook.suspect
+            last = frame_index[int(e.frame)]
         if not (e.ok and e.lo is not None):
             out.append(new)
             continue
         lo, hi = np.asarray(e.lo, float), np.asarray(e.hi, float)
+        suspect = last in hook.suspect
         if e.kind == "image":
-            f = filt[int(e.frame)]
-            x = None if f.estimate is None else np.asarray(f.estimate, float)
-            new.extra["hybrid_reinit"] = int(f.extra.get("hybrid_reinit", 0))
-            new.extra["hybrid_projected"] = int(f.extra.get("hybrid_projected", 0))
-            new.extra["hybrid_suspect"] = int(f.extra.get("hybrid_suspect", 0))
+            state = track.at_frame(last)
+            new.extra["hybrid_reinit"] = int(filt[last].extra.get("hybrid_reinit", 0))
         else:
-            x = None if last is None else _propagate(ds, last[1], last[0], float(e.t))
-            projected = 0
-            if x is not None and not suspect:
-                gap, x = outside(x, lo, hi)
-                projected = int(np.any(gap > 0.0))
-            new.extra["hybrid_projected"] = projected
-            new.extra["hybrid_suspect"] = int(suspect)
+            state = track.between(last, float(e.t)) if last >= 0 else None
+        x, projected, conflict = None, 0, 0
+        if state is not None:
+            x = state[0]
+            gap, proj = outside(x, lo, hi)
+            sd = np.sqrt(np.clip(np.diag(state[1]), 0.0, None))
+            if suspect or not np.any(gap > 0.0):
+                pass
+            elif np.any(gap > n_sigma * sd):
+                conflict = 1
+            else:
+                x, projected = proj, 1
+        new.extra["hybrid_projected"] = projected
+        new.extra["hybrid_conflict"] = conflict
+        new.extra["hybrid_suspect"] = int(suspect)
         if e.estimate is not None:
             new.extra.update(zip(CENTRE_COLUMNS, map(float, e.estimate), strict=True))
         if x is not None and np.all(np.isfinite(x)):
