@@ -237,7 +237,7 @@ def test_seed_sweep(tmp_path):
     out = tmp_path / "sweep"
     bounds = (0.001, 0.1)
     data = run_paper_experiment(out, seed=5, seeds=2, duration=2.0, jobs=2,
-                                altitude_bounds=bounds)  # fmt: skip
+                                altitude_bounds=bounds, error_models=())  # fmt: skip
     assert data["seeds"] == [5, 6]
     assert (out / "results" / "ivpose" / "epochs.csv").is_file()
     assert (out / "seeds" / "seed6" / "results" / "ivpose-alt10cm" / "epochs.csv").is_file()
@@ -251,6 +251,26 @@ def test_seed_sweep(tmp_path):
     assert sweep["n"] == 2
     text = (out / "report.md").read_text()
     assert "Seed sweep (2 seeds: 5..6)" in text and " ± " in text
+
+
+@pytest.mark.slow
+def test_table1_on_each_error_model(demo):
+    """The experiment also scores every method on the clean and the correlated-error flights,
+    from result folders read back, and the report shows them beside the main flight."""
+    out, data, _ = demo
+    ems = data["error_models"]
+    assert set(ems) == {"paper-clean", "paper-correlated"}
+    for em, tab in ems.items():
+        assert {"ivpose", "hybrid", "ekf", "pnp-ransac"} <= set(tab)
+        ds = load_dataset(out / "error-models" / em / "dataset")
+        assert ds.extras["simulation"]["scenario"] == em
+        for m in ("hybrid", "ekf"):
+            sc = score(ds, read_results(out / "error-models" / em / "results" / m))
+            assert tab[m]["err2d_cm"] == sc.err2d_cm
+        assert tab["hybrid"]["containment_rate"] == tab["ivpose"]["containment_rate"] == 1.0
+    text = (out / "report.md").read_text()
+    assert "Table I on each tracker error model" in text
+    assert text.count("| paper-correlated |") == len(ems["paper-correlated"])
 
 
 def test_in_bound_containment_taints_until_the_next_fault():

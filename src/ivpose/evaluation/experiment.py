@@ -86,6 +86,8 @@ PAPER_TABLE2: dict[float, dict[str, float]] = {
 
 #: Methods of Table I, in display order.
 METHODS = ("ivpose", "hybrid", "ekf", "pnp", "pnp-ransac")
+#: Scenarios whose Table I the paper experiment also measures (other tracker error models).
+ERROR_MODELS = ("paper-clean", "paper-correlated")
 #: Methods whose epochs carry the guaranteed domain (the same domains, two estimates).
 HULL_METHODS = ("ivpose", "hybrid")
 METHOD_LABELS = {
@@ -157,6 +159,8 @@ class RunOutput:
     wall_time: float
     cpu_time: float = math.nan
     info: dict = field(default_factory=dict)
+    #: The error-model scenario of the run ("": the experiment's own flights).
+    scenario: str = ""
 
 
 @dataclass
@@ -166,6 +170,7 @@ class _Task:
     altitude_bound: float
     dataset: Dataset  # blind
     config: Any = None  # EstimatorConfig for ivpose
+    scenario: str = ""  # an error-model scenario ("": the experiment's own flights)
 
 
 def default_config() -> EstimatorConfig:
@@ -262,7 +267,7 @@ def _work(task: _Task) -> list[RunOutput]:
     else:
         outs = run_baselines(task.dataset)
     for out in outs:
-        out.seed, out.altitude_bound = task.seed, task.altitude_bound
+        out.seed, out.altitude_bound, out.scenario = task.seed, task.altitude_bound, task.scenario
     return outs
 
 
@@ -565,6 +570,7 @@ def run_paper_experiment(
     scenario: str = "paper",
     altitude_bounds: Sequence[float] = ALTITUDE_BOUNDS,
     config: EstimatorConfig | None = None,
+    error_models: Sequence[str] = ERROR_MODELS,
 ) -> dict:
     """Run section V of the paper and write datasets, results, figures and report.
 
@@ -590,6 +596,11 @@ def run_paper_experiment(
         Altitude bounds of Table II (m); must contain 0.001 (Table I).
     config : EstimatorConfig, optional
         Estimator settings (default :func:`default_config`).
+    error_models : sequence of str
+        Scenarios whose Table I is measured beside the main one (primary
+        seed, ±1 mm): by default the paper flight without outliers and with
+        time-correlated tracker errors (:data:`ERROR_MODELS`); datasets and
+        results under ``error-models/<scenario>/``.
 
     Returns
     -------
@@ -621,6 +632,12 @@ def run_paper_experiment(
             datasets[s, b] = ds
             ds_dirs[s, b] = out / f"{prefix}{dataset_name(b)}"
             write_dataset(ds, ds_dirs[s, b])
+    em_sets: dict[str, Dataset] = {}
+    em_dirs: dict[str, Path] = {}
+    for em in error_models:
+        em_sets[em] = simulate(em, seed=seed, duration=duration)
+        em_dirs[em] = out / "error-models" / em / "dataset"
+        write_dataset(em_sets[em], em_dirs[em])
     ref = datasets[seed, REFERENCE_ALTITUDE]
     _say(
         console,
@@ -642,6 +659,10 @@ def run_paper_experiment(
         ]
     else:
         _say(console, f"warning: baselines unavailable ({baselines_missing}); ivpose only")
+    for em, ds_em in em_sets.items():
+        tasks.append(_Task("ivpose", seed, REFERENCE_ALTITUDE, blind(ds_em), config, em))
+        if baselines_missing is None:
+            tasks.append(_Task("baselines", seed, REFERENCE_ALTITUDE, blind(ds_em), scenario=em))
     # 3. as each run comes back: write its result folder, read it back and score it
     #    (in this process, overlapping the runs still going on in the workers)
     table1: dict[int, dict[str, dict]] = {s: {} for s in seed_list}
@@ -649,9 +670,21 @@ def run_paper_experiment(
     folders: dict[str, str] = {}
     loaded: dict[tuple[int, float], Dataset] = {}
     by_key: dict[tuple[int, float, str], RunOutput] = {}
+    em_table: dict[str, dict[str, dict]] = {em: {} for em in error_models}
     n_done = [0]
 
+    def record_error_model(o: RunOutput) -> None:
+        ds_em = load_dataset(em_dirs[o.scenario])
+        rel = f"error-models/{o.scenario}/results/{o.method}"
+        sc = write_and_score(out, o, ds_em, em_dirs[o.scenario], cmeta, rel)
+        em_table[o.scenario][o.method] = table1_row(sc, o, flight_duration(ds_em))
+        if o.method in HULL_METHODS:
+            em_table[o.scenario][o.method].update(in_bound_containment(ds_em, o.epochs))
+
     def record(o: RunOutput) -> None:
+        if o.scenario:
+            record_error_model(o)
+            return
         s, b = o.seed, o.altitude_bound
         by_key[s, b, o.method] = o
         if (s, b) not in loaded:
@@ -673,10 +706,14 @@ def run_paper_experiment(
         tag = f"[{n_done[0]}/{len(tasks)}]"
         for k, o in enumerate(outs):
             record(o)
-            rtf = flight_duration(datasets[o.seed, o.altitude_bound]) / max(o.wall_time, 1e-9)
+            ds_o = em_sets[o.scenario] if o.scenario else datasets[o.seed, o.altitude_bound]
+            rtf = flight_duration(ds_o) / max(o.wall_time, 1e-9)
+            name = (
+                f"{o.scenario}/{o.method}" if o.scenario else run_name(o.method, o.altitude_bound)
+            )
             _say(
                 console,
-                f"{tag if k == 0 else ' ' * len(tag)} {run_name(o.method, o.altitude_bound)} "
+                f"{tag if k == 0 else ' ' * len(tag)} {name} "
                 f"(seed {o.seed}): {len(o.epochs)} epochs in {o.wall_time:.1f} s wall, "
                 f"{o.cpu_time:.1f} s CPU ({rtf:.1f}x real time); scored",
             )
@@ -771,6 +808,9 @@ def run_paper_experiment(
         },
         "table1": {str(s): table1[s] for s in seed_list},
         "table2": {str(s): table2[s] for s in seed_list},
+        "error_models": {
+            em: {m: em_table[em][m] for m in METHODS if m in em_table[em]} for em in error_models
+        },
         "sweep": None,
         "tracking": tracking,
         "fault_detection": faults_by_seed[seed],
@@ -794,7 +834,8 @@ def run_paper_experiment(
         "warmup_s": warm_s,
         "estimator_runs_wall_s": runs_wall,
         "runs": {
-            f"{run_name(o.method, o.altitude_bound)}@seed{o.seed}": {
+            f"{o.scenario + '/' if o.scenario else ''}{run_name(o.method, o.altitude_bound)}"
+            f"@seed{o.seed}": {
                 "wall_s": o.wall_time,
                 "cpu_s": o.cpu_time,
                 "warmup_s": o.info.get("warmup_s"),

@@ -173,6 +173,47 @@ def table_integrity(result: dict, sweep: bool = False) -> Table:
     return title, header, rows
 
 
+def table_error_models(result: dict) -> Table:
+    """Table I on each tracker error model: errors, stated uncertainty, protection levels.
+
+    The experiment's own flight (primary seed, ±1 mm) first, then each
+    scenario of ``result["error_models"]``.
+    """
+    blocks = {result["scenario"]: result["table1"][str(result["seed"])]}
+    blocks.update(result.get("error_models") or {})
+    rows = []
+    for scenario, tab in blocks.items():
+        for method in LABELS:
+            if method not in tab:
+                continue
+            r = tab[method]
+            cov = r.get("covariance") or {}
+            pl = r.get("protection") or {}
+            holds = cov.get("box3sigma_rate") if cov else r.get("containment_rate_image")
+            rows.append(
+                [
+                    scenario,
+                    LABELS[method],
+                    f"{fmt(r['err2d_cm']['mean'])} / {fmt(r['err2d_cm']['max'])}",
+                    f"{fmt(r['yaw_deg']['mean'], 3)} / {fmt(r['yaw_deg']['max'])}",
+                    f"{STATED[method]}: {fmt(holds, 2, pct=True)}"
+                    if STATED[method] != "nothing"
+                    else "nothing",
+                    fmt(r.get("containment_rate_in_bounds"), 2, pct=True),
+                    _scaled(pl.get("hpl_m"), 100.0),
+                    _scaled(pl.get("ypl_rad"), 180.0 / math.pi),
+                    fmt(pl.get("n_exceeded"), 0),
+                ]
+            )
+    header = [
+        "scenario", "method", "2D error mean / max (cm)", "yaw error mean / max (deg)",
+        "stated uncertainty holds the truth (image)", "in-bound epochs", "mean HPL (cm)",
+        "mean YPL (deg)", "error > level",
+    ]  # fmt: skip
+    title = f"Table I on each tracker error model (seed {result['seed']}, ±1 mm)"
+    return title, header, rows
+
+
 def _scaled(value: Any, k: float) -> str:
     """``fmt`` of ``value * k`` (plain numbers or sweep leaves)."""
     if isinstance(value, dict):
@@ -213,7 +254,10 @@ def _pretty(label: str) -> str:
 
 def tables(result: dict) -> list[Table]:
     """Every table of the report, in order."""
-    out = [table1(result), table1_extra(result), table_integrity(result), table2(result)]
+    out = [table1(result), table1_extra(result), table_integrity(result)]
+    if result.get("error_models"):
+        out.append(table_error_models(result))
+    out.append(table2(result))
     if result.get("sweep"):
         out += [
             table1(result, True), table1_extra(result, True), table_integrity(result, True),
@@ -364,6 +408,17 @@ def render(result: dict) -> str:
         markdown_table(table1_extra(result)),
         markdown_table(table_integrity(result)),
     ]
+    if result.get("error_models"):
+        parts += [
+            markdown_table(table_error_models(result)),
+            "The same estimators on the same flight plan with other tracker error models: "
+            + ", ".join(f"`{em}`" for em in result["error_models"])
+            + " (`paper-clean`: every error within its bound, no outlier; `paper-correlated`: "
+            "per landmark and axis a Gauss-Markov bias, 1.6 px, 1.5 s, plus 0.5 px jitter, "
+            "clipped to the bound, like a blob tracker). Datasets and results in "
+            "`error-models/<scenario>/`.",
+            "",
+        ]
     parts += [*_ranking_lines(result), ""]
     parts += [
         "Containment: fraction of `ok` epochs whose stated uncertainty holds the true pose: "
