@@ -377,3 +377,36 @@ def test_epochs_carry_their_covariance(flight, tmp_path):
     c = score(ds, back).covariance
     assert c is not None and c["n_epochs"] == len(ok)
     assert 0.0 <= c["box3sigma_rate"] <= 1.0 and c["nees_mean"] > 0.0
+
+
+def test_compiled_predict_equals_the_python_reference(cameras):
+    """``EKF.predict`` (compiled) is the RK2 integration of :func:`kinematics` with its exact
+    Jacobians (the Python reference), to rounding, for random states, inputs and spans."""
+    rng = np.random.default_rng(11)
+    cfg = EKFConfig.from_bounds(
+        Bounds(pixel=1.0, landmark=0.0, altitude=0.1, attitude=0.1, velocity=0.3, angular_rate=0.2)
+    )
+    for _ in range(25):
+        x0 = np.concatenate([rng.normal(size=3), rng.uniform(-1.2, 1.2, 3)])
+        u = rng.normal(size=6)
+        dt = float(rng.uniform(0.001, 0.2))
+        A = rng.normal(size=(6, 6))
+        P0 = A @ A.T * 1e-3
+        n = max(1, math.ceil(dt / cfg.max_step - 1e-9))
+        h = dt / n
+        x, F, gamma = x0.copy(), np.eye(6), np.zeros((6, 6))
+        for _ in range(n):
+            f0, A0, G0 = kinematics(x, u)
+            f1, A1, G1 = kinematics(x + 0.5 * h * f0, u)
+            Fk = np.eye(6) + h * A1 @ (np.eye(6) + 0.5 * h * A0)
+            gamma = Fk @ gamma + h * (G1 + 0.5 * h * A1 @ G0)
+            F = Fk @ F
+            x = x + h * f1
+        Q_u = np.diag([cfg.sigma_velocity**2] * 3 + [cfg.sigma_rate**2] * 3)
+        P = F @ P0 @ F.T + gamma @ Q_u @ gamma.T
+        ekf = EKF(cameras["forward"], cfg, x0, P0=P0)
+        got_F = ekf.predict(dt, u)
+        assert np.allclose(got_F, F, rtol=1e-12, atol=1e-13)
+        assert np.allclose(ekf.x[:3], x[:3], rtol=1e-12, atol=1e-13)
+        assert np.allclose(wrap_angle(ekf.x[3:] - x[3:]), 0.0, atol=1e-12)
+        assert np.allclose(ekf.P, 0.5 * (P + P.T), rtol=1e-11, atol=1e-15)

@@ -72,6 +72,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
 from ivpose.model.angles import wrap_angle
@@ -150,6 +151,136 @@ def kinematics(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     return np.concatenate([R @ v, E @ w]), A, G
 
 
+@njit(cache=True)
+def _rotations_kernel(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
+    """:func:`rotation_derivatives`, compiled."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    drx = np.array([[0.0, 0.0, 0.0], [0.0, -sr, -cr], [0.0, cr, -sr]])
+    dry = np.array([[-sp, 0.0, cp], [0.0, 0.0, 0.0], [-cp, 0.0, -sp]])
+    drz = np.array([[-sy, -cy, 0.0], [cy, -sy, 0.0], [0.0, 0.0, 0.0]])
+    rzy = rz @ ry
+    return rzy @ rx, rzy @ drx, rz @ dry @ rx, drz @ ry @ rx
+
+
+@njit(cache=True)
+def _kinematics_kernel(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`kinematics`, compiled (the same formulas; the reference stays in Python)."""
+    cr, sr = math.cos(x[3]), math.sin(x[3])
+    cp, sp, tp = math.cos(x[4]), math.sin(x[4]), math.tan(x[4])
+    R, dRr, dRp, dRy = _rotations_kernel(x[3], x[4], x[5])
+    v = u[:3].copy()
+    E = np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
+    q = u[4] * sr + u[5] * cr
+    dq = u[4] * cr - u[5] * sr
+    A = np.zeros((6, 6))
+    A[0:3, 3] = dRr @ v
+    A[0:3, 4] = dRp @ v
+    A[0:3, 5] = dRy @ v
+    A[3, 3], A[3, 4] = tp * dq, q / cp**2
+    A[4, 3] = -q
+    A[5, 3], A[5, 4] = dq / cp, q * sp / cp**2
+    G = np.zeros((6, 6))
+    G[0:3, 0:3] = R
+    G[3:6, 3:6] = E
+    f = np.empty(6)
+    f[0:3] = R @ v
+    f[3:6] = E @ u[3:].copy()
+    return f, A, G
+
+
+@njit(cache=True)
+def _predict_kernel(
+    x: np.ndarray, P: np.ndarray, u: np.ndarray, dt: float, max_step: float, Q_u: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """State (angles not wrapped), covariance and ``F`` after :meth:`EKF.predict`'s sub-steps."""
+    n = max(1, math.ceil(dt / max_step - 1e-9))
+    h = dt / n
+    eye = np.eye(6)
+    F = np.eye(6)
+    gamma = np.zeros((6, 6))
+    x = x.copy()
+    for _ in range(n):
+        f0, A0, G0 = _kinematics_kernel(x, u)
+        f_mid, A1, G1 = _kinematics_kernel(x + 0.5 * h * f0, u)
+        # exact Jacobians of the midpoint step x + h f(x + h/2 f(x, u), u)
+        Fk = eye + h * (A1 @ (eye + 0.5 * h * A0))
+        Gk = h * (G1 + 0.5 * h * (A1 @ G0))
+        # an input error constant over the span accumulates as Fk gamma + Gk
+        gamma = Fk @ gamma + Gk
+        F = Fk @ F
+        x = x + h * f_mid
+    P = F @ P @ F.T + gamma @ Q_u @ gamma.T
+    return x, 0.5 * (P + P.T), F
+
+
+@njit(cache=True, error_model="numpy")
+def _pixel_kernel(
+    p_c: np.ndarray, fx: float, fy: float, cx: float, cy: float, dist: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pixel_jacobian`'s formulas, compiled (IEEE results at ``Z = 0``, no exception)."""
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    n = p_c.shape[0]
+    uv = np.empty((n, 2))
+    J = np.empty((n, 2, 3))
+    for i in range(n):
+        iz = 1.0 / p_c[i, 2]
+        a, b = p_c[i, 0] * iz, p_c[i, 1] * iz
+        r2 = a * a + b * b
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        d_radial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
+        ad = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
+        bd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
+        # d(a', b') / d(a, b)
+        dad_da = radial + 2.0 * a * a * d_radial + 2.0 * p1 * b + 6.0 * p2 * a
+        cross = 2.0 * a * b * d_radial + 2.0 * p1 * a + 2.0 * p2 * b  # da'/db = db'/da
+        dbd_db = radial + 2.0 * b * b * d_radial + 6.0 * p1 * b + 2.0 * p2 * a
+        # chain with d(a, b) / d(X, Y, Z) = [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]] and the focal lengths
+        J[i, 0, 0] = fx * dad_da * iz
+        J[i, 0, 1] = fx * cross * iz
+        J[i, 0, 2] = -fx * (dad_da * a + cross * b) * iz
+        J[i, 1, 0] = fy * cross * iz
+        J[i, 1, 1] = fy * dbd_db * iz
+        J[i, 1, 2] = -fy * (cross * a + dbd_db * b) * iz
+        uv[i, 0] = fx * ad + cx
+        uv[i, 1] = fy * bd + cy
+    return uv, J
+
+
+@njit(cache=True, error_model="numpy")
+def _reprojection_kernel(
+    pose: np.ndarray,
+    pts: np.ndarray,
+    R_rc: np.ndarray,
+    t_rc: np.ndarray,
+    intrinsics: np.ndarray,
+    dist: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`reprojection_jacobian`, compiled (``intrinsics = (fx, fy, cx, cy)``)."""
+    R, dRr, dRp, dRy = _rotations_kernel(pose[3], pose[4], pose[5])
+    n = pts.shape[0]
+    d = pts - pose[:3]  # (n, 3)
+    p_c = (d @ R - t_rc) @ R_rc  # R_cr (R^T d - t_rc)
+    uv, J_c = _pixel_kernel(p_c, intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3], dist)
+    M = np.ascontiguousarray(R_rc.T) @ np.ascontiguousarray(R.T)  # d p_c / d p_w
+    J_pose = np.empty((n, 2, 6))
+    J_point = np.empty((n, 2, 3))
+    dpc = np.empty((3, 6))
+    dpc[:, 0:3] = -M
+    for i in range(n):
+        dpc[:, 3] = (d[i] @ dRr) @ R_rc  # R_cr dR^T d
+        dpc[:, 4] = (d[i] @ dRp) @ R_rc
+        dpc[:, 5] = (d[i] @ dRy) @ R_rc
+        J = np.ascontiguousarray(J_c[i])
+        J_pose[i] = J @ dpc
+        J_point[i] = J @ M
+    return uv, J_pose, J_point, p_c[:, 2].copy()
+
+
 def pixel_jacobian(camera: Camera, p_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels of camera-frame points and their Jacobian w.r.t. the camera coordinates.
 
@@ -168,30 +299,8 @@ def pixel_jacobian(camera: Camera, p_c: np.ndarray) -> tuple[np.ndarray, np.ndar
     J : ndarray, shape (n, 2, 3)
         ``d(u, v) / d(X, Y, Z)``.
     """
-    p_c = np.atleast_2d(np.asarray(p_c, float))
-    X, Y, Z = p_c[:, 0], p_c[:, 1], p_c[:, 2]
-    a, b = X / Z, Y / Z
-    k1, k2, p1, p2, k3 = camera.distortion
-    r2 = a * a + b * b
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    d_radial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
-    ad = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
-    bd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
-    # d(a', b') / d(a, b)
-    dad_da = radial + 2.0 * a * a * d_radial + 2.0 * p1 * b + 6.0 * p2 * a
-    cross = 2.0 * a * b * d_radial + 2.0 * p1 * a + 2.0 * p2 * b  # da'/db = db'/da
-    dbd_db = radial + 2.0 * b * b * d_radial + 6.0 * p1 * b + 2.0 * p2 * a
-    # chain with d(a, b) / d(X, Y, Z) = [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]] and the focal lengths
-    iz = 1.0 / Z
-    J = np.empty((len(p_c), 2, 3))
-    J[:, 0, 0] = camera.fx * dad_da * iz
-    J[:, 0, 1] = camera.fx * cross * iz
-    J[:, 0, 2] = -camera.fx * (dad_da * a + cross * b) * iz
-    J[:, 1, 0] = camera.fy * cross * iz
-    J[:, 1, 1] = camera.fy * dbd_db * iz
-    J[:, 1, 2] = -camera.fy * (cross * a + dbd_db * b) * iz
-    uv = np.column_stack([camera.fx * ad + camera.cx, camera.fy * bd + camera.cy])
-    return uv, J
+    p_c = np.ascontiguousarray(np.atleast_2d(np.asarray(p_c, float)))
+    return _pixel_kernel(p_c, camera.fx, camera.fy, camera.cx, camera.cy, camera.distortion)
 
 
 def reprojection_jacobian(
@@ -224,21 +333,13 @@ def reprojection_jacobian(
     depth : ndarray, shape (n,)
         ``Z`` of each point in the camera frame.
     """
-    pose = np.asarray(pose, float)
-    pts = np.atleast_2d(np.asarray(points_w, float))
-    R, dRr, dRp, dRy = rotation_derivatives(pose[3], pose[4], pose[5])
-    R_cr = camera.R_rc.T
-    d = pts - pose[:3]  # (n, 3)
-    p_c = (d @ R - camera.t_rc) @ camera.R_rc  # R_cr (R^T d - t_rc)
-    uv, J_c = pixel_jacobian(camera, p_c)
-    M = R_cr @ R.T  # d p_c / d p_w
-    dpc = np.empty((len(pts), 3, 6))
-    dpc[:, :, 0:3] = -M
-    for k, dR in enumerate((dRr, dRp, dRy)):
-        dpc[:, :, 3 + k] = d @ dR @ camera.R_rc  # rows: R_cr dR^T d
-    J_pose = J_c @ dpc
-    J_point = J_c @ M
-    return uv, J_pose, J_point, p_c[:, 2]
+    pose = np.ascontiguousarray(pose, dtype=float)
+    pts = np.ascontiguousarray(np.atleast_2d(np.asarray(points_w, float)))
+    intrinsics = np.array([camera.fx, camera.fy, camera.cx, camera.cy], float)
+    return _reprojection_kernel(
+        pose, pts, np.ascontiguousarray(camera.R_rc, dtype=float),
+        np.ascontiguousarray(camera.t_rc, dtype=float), intrinsics, camera.distortion,
+    )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------
@@ -344,28 +445,12 @@ class EKF:
         """
         if dt <= 0.0:
             return np.eye(6)
-        u = np.asarray(u, float)
-        n = max(1, math.ceil(dt / self.config.max_step - 1e-9))
-        h = dt / n
-        F = np.eye(6)
-        gamma = np.zeros((6, 6))
-        x = self.x
-        eye = np.eye(6)
-        for _ in range(n):
-            f0, A0, G0 = kinematics(x, u)
-            x_mid = x + 0.5 * h * f0
-            f_mid, A1, G1 = kinematics(x_mid, u)
-            # exact Jacobians of the midpoint step x + h f(x + h/2 f(x, u), u)
-            Fk = eye + h * A1 @ (eye + 0.5 * h * A0)
-            Gk = h * (G1 + 0.5 * h * A1 @ G0)
-            # an input error constant over the span accumulates as Fk gamma + Gk
-            gamma = Fk @ gamma + Gk
-            F = Fk @ F
-            x = x + h * f_mid
+        # compiled: the EKF, the hybrid and its smoother predict ~10^5 short spans per flight
+        x, self.P, F = _predict_kernel(
+            self.x, self.P, np.asarray(u, float), float(dt), self.config.max_step, self.Q_u
+        )
         x[_ANGLES] = wrap_angle(x[_ANGLES])
         self.x = x
-        self.P = F @ self.P @ F.T + gamma @ self.Q_u @ gamma.T
-        self.P = 0.5 * (self.P + self.P.T)
         return F
 
     # -- generic update ---------------------------------------------------
