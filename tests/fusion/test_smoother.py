@@ -93,3 +93,29 @@ def test_propagate_matches_the_filter_prediction_and_its_jacobian():
         num[:, j] = (a.x - b.x) / 2e-6
     assert np.allclose(F, num, atol=1e-6)
     assert out.P[0, 0] > f.P[0, 0]  # process noise added
+
+
+def test_states_between_runs_the_recursion_through_the_intermediate_times():
+    """Smoothed states at times between two filter states: the backward pass through the
+    intermediate nodes equals the direct RTS formula at each time (one prediction from the time
+    to the next filter state); without the later state, the filter's prediction."""
+    from ivpose.fusion.smoother import correct, states_between
+
+    ds = simulate("paper-clean", seed=0, duration=1.0)
+    cfg = EKFConfig.from_bounds(ds.bounds)
+    f = EKF(ds.camera, cfg, np.array([0.1, -0.2, 1.0, 0.05, -0.03, 2.9]))
+    t0, t1 = float(ds.frame_t[2]), float(ds.frame_t[3])
+    times = list(np.linspace(t0, t1, 5)[1:-1])
+    later, _ = propagate(f, ds.velocity, t0, t1)
+    x1 = later.x + np.array([0.01, -0.02, 0.0, 0.001, 0.0, -0.002])  # as if measured at t1
+    P1 = 0.5 * later.P
+    got = states_between(f, t0, times, ds.velocity, (t1, x1, P1))
+    for t, (x, P) in zip(times, got, strict=True):
+        at_t, _ = propagate(f, ds.velocity, t0, t)
+        pred, F = propagate(at_t, ds.velocity, t, t1)
+        x_ref, P_ref = correct(at_t, pred, F, x1, P1)
+        assert np.allclose(x, x_ref, atol=1e-9) and np.allclose(P, P_ref, atol=1e-12)
+        assert not np.allclose(x, at_t.x, atol=1e-6)  # the later state moved it
+    causal = states_between(f, t0, times, ds.velocity)
+    for t, (x, _) in zip(times, causal, strict=True):
+        assert np.allclose(x, propagate(f, ds.velocity, t0, t)[0].x, atol=1e-12)

@@ -66,7 +66,7 @@ import numpy as np
 
 from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf
 from ivpose.fusion import Estimate
-from ivpose.fusion.smoother import correct, filter_chains, propagate, rts_smooth, snapshot
+from ivpose.fusion.smoother import filter_chains, rts_smooth, snapshot, states_between
 from ivpose.model.angles import TWO_PI, angle_contained, wrap_angle
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
@@ -210,17 +210,30 @@ class _Track:
             return self.smoothed[i]
         return (self.states[i].x, self.states[i].P) if i in self.states else None
 
-    def between(self, i: int, t: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(x, P)`` at ``t``, after frame ``i`` and before the next frame."""
+    def between(self, i: int, times: Sequence[float]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(x, P)`` at each of the increasing ``times`` after frame ``i``, before the next."""
         if i not in self.states:
-            return None
+            return [None] * len(times)
+        j = self.next.get(i)  # None: no later state of the same chain, the filter's prediction
+        after = None if j is None else (float(self.ds.frame_t[j]), *self.smoothed[j])
         t0 = float(self.ds.frame_t[i])
-        at_t, _ = propagate(self.states[i], self.ds.velocity, t0, t)
-        j = self.next.get(i)
-        if j is None:  # the filter's prediction: no later state of the same chain
-            return at_t.x, at_t.P
-        predicted, F = propagate(at_t, self.ds.velocity, t, float(self.ds.frame_t[j]))
-        return correct(at_t, predicted, F, *self.smoothed[j])
+        return states_between(self.states[i], t0, times, self.ds.velocity, after)
+
+
+def _predict_states(track: _Track, set_epochs: Sequence[Epoch], frame_index: dict) -> dict:
+    """Epoch position -> ``(x, P)`` for the ok predict epochs with a hull (or ``None``)."""
+    groups: dict[int, list[int]] = {}  # frame index -> positions of its predict epochs
+    last = -1
+    for n, e in enumerate(set_epochs):
+        if e.kind == "image":
+            last = frame_index[int(e.frame)]
+        elif e.ok and e.lo is not None and last >= 0:
+            groups.setdefault(last, []).append(n)
+    out: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}
+    for i, positions in groups.items():
+        times = [float(set_epochs[n].t) for n in positions]
+        out.update(zip(positions, track.between(i, times), strict=True))
+    return out
 
 
 def run_hybrid(
@@ -274,9 +287,10 @@ def run_hybrid(
     hook = DomainConstraint(ds.camera, cfg, domains, n_sigma)
     filt = run_ekf(ds, cfg, after_frame=hook)
     track = _Track(ds, hook.states, filt, smooth)
+    between = _predict_states(track, set_epochs, frame_index)
     out: list[Epoch] = []
     last = -1  # index of the latest frame at or before the epoch
-    for e in set_epochs:  # in time order (run_flight's order)
+    for n, e in enumerate(set_epochs):  # in time order (run_flight's order)
         new = copy.copy(e)
         new.extra = dict(e.extra)
         if e.kind == "image":
@@ -290,7 +304,7 @@ def run_hybrid(
             state = track.at_frame(last)
             new.extra["hybrid_reinit"] = int(filt[last].extra.get("hybrid_reinit", 0))
         else:
-            state = track.between(last, float(e.t)) if last >= 0 else None
+            state = between.get(n)
         x, projected, conflict = None, 0, 0
         if state is not None:
             x = state[0]

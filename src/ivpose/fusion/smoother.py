@@ -142,6 +142,57 @@ def rts_smooth(
     return out
 
 
+def states_between(
+    state: EKF,
+    t0: float,
+    times: Sequence[float],
+    velocity: np.ndarray,
+    after: tuple[float, np.ndarray, np.ndarray] | None = None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The states at ``times``, between two filter states, smoothed when the later one is known.
+
+    The filter is predicted through ``t0 < times[0] < ... < times[-1]`` (each
+    span once). With ``after = (t1, x_s, P_s)``, the smoothed state at the
+    next filter time ``t1 > times[-1]``, the RTS recursion then runs backward
+    through the same nodes (no measurement between them), so each time gets
+    the smoothed state; without it, the filter's prediction.
+
+    Parameters
+    ----------
+    state : EKF
+        The filter at ``t0``.
+    t0 : float
+        Its time (s).
+    times : sequence of float
+        Increasing times after ``t0`` (and before ``t1``).
+    velocity : ndarray, shape (n, 7)
+        The dataset's velocity rows.
+    after : tuple, optional
+        ``(t1, x, P)``: the smoothed state at the next filter time.
+
+    Returns
+    -------
+    list of (x, P)
+        One per time.
+    """
+    nodes: list[EKF] = []
+    jacobians: list[np.ndarray] = []  # F of the span ending at each node
+    f, t = state, float(t0)
+    for tn in [*map(float, times), *([] if after is None else [float(after[0])])]:
+        f, F = propagate(f, velocity, t, tn)
+        nodes.append(f)
+        jacobians.append(F)
+        t = tn
+    if after is None:
+        return [(n.x, n.P) for n in nodes]
+    x_s, P_s = after[1], after[2]
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for k in range(len(times) - 1, -1, -1):
+        x_s, P_s = correct(nodes[k], nodes[k + 1], jacobians[k + 1], x_s, P_s)
+        out.append((x_s, P_s))
+    return out[::-1]
+
+
 def filter_chains(states: dict[int, EKF], filt: Sequence[Epoch]) -> list[list[int]]:
     """Runs of frame indices whose filter state is the prediction-and-update of the previous.
 
@@ -212,4 +263,5 @@ __all__ = [
     "run_rts",
     "smoothing_gain",
     "snapshot",
+    "states_between",
 ]
