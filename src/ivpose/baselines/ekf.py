@@ -25,7 +25,9 @@ State ``x = (x, y, z, roll, pitch, yaw)`` (the pose of the spec), covariance ``P
   ``dt`` adds ``Q = Gamma diag(s_v^2, s_w^2) Gamma^T`` with
   ``Gamma = d x(t + dt) / d u ~ blockdiag(R_wr, E) dt``, i.e. a standard
   deviation growing like ``s dt`` (not ``s sqrt(dt)``: that would assume white
-  noise inside the row); rows are taken as independent of each other.
+  noise inside the row); rows are taken as independent of each other. The
+  integration and the reprojection Jacobians are compiled with Numba (the
+  hybrid estimate and its smoother predict ~10^5 short spans per flight).
 * **Updates** at each image epoch, in this order:
 
   1. altitude, roll and pitch (linear, one 3-D update, not gated: the
@@ -99,27 +101,6 @@ def sigma_from_bound(bound: float) -> float:
 # ----------------------------------------------------------------------------
 
 
-def rotation_derivatives(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
-    """``R_wr`` and its partial derivatives w.r.t. roll, pitch and yaw (each ``(3, 3)``)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    drx = np.array([[0.0, 0.0, 0.0], [0.0, -sr, -cr], [0.0, cr, -sr]])
-    dry = np.array([[-sp, 0.0, cp], [0.0, 0.0, 0.0], [-cp, 0.0, -sp]])
-    drz = np.array([[-sy, -cy, 0.0], [cy, -sy, 0.0], [0.0, 0.0, 0.0]])
-    return rz @ ry @ rx, rz @ ry @ drx, rz @ dry @ rx, drz @ ry @ rx
-
-
-def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
-    """``E`` with ``(roll, pitch, yaw)' = E w_b`` (Z-Y-X Euler angles)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, tp = math.cos(pitch), math.tan(pitch)
-    return np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
-
-
 def kinematics(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose derivative ``f(x, u)``, its state Jacobian ``A`` and input Jacobian ``G``.
 
@@ -130,30 +111,14 @@ def kinematics(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     u : ndarray, shape (6,)
         Body velocity ``(vx, vy, vz)`` and rates ``(wx, wy, wz)``.
     """
-    roll, pitch, yaw = x[3], x[4], x[5]
-    v, w = u[:3], u[3:]
-    R, dRr, dRp, dRy = rotation_derivatives(roll, pitch, yaw)
-    E = euler_rate_matrix(roll, pitch)
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp, tp = math.cos(pitch), math.sin(pitch), math.tan(pitch)
-    q = w[1] * sr + w[2] * cr  # wy sin(roll) + wz cos(roll)
-    dq = w[1] * cr - w[2] * sr  # d q / d roll
-    A = np.zeros((6, 6))
-    A[0:3, 3] = dRr @ v
-    A[0:3, 4] = dRp @ v
-    A[0:3, 5] = dRy @ v
-    A[3, 3], A[3, 4] = tp * dq, q / cp**2
-    A[4, 3] = -q
-    A[5, 3], A[5, 4] = dq / cp, q * sp / cp**2
-    G = np.zeros((6, 6))
-    G[0:3, 0:3] = R
-    G[3:6, 3:6] = E
-    return np.concatenate([R @ v, E @ w]), A, G
+    return _kinematics_kernel(
+        np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float)
+    )
 
 
 @njit(cache=True)
 def _rotations_kernel(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
-    """:func:`rotation_derivatives`, compiled."""
+    """``R_wr = Rz(yaw) Ry(pitch) Rx(roll)`` and its partial derivatives w.r.t. the three angles."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -169,7 +134,7 @@ def _rotations_kernel(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray
 
 @njit(cache=True)
 def _kinematics_kernel(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`kinematics`, compiled (the same formulas; the reference stays in Python)."""
+    """:func:`kinematics` (compiled: :func:`_predict_kernel` calls it twice per sub-step)."""
     cr, sr = math.cos(x[3]), math.sin(x[3])
     cp, sp, tp = math.cos(x[4]), math.sin(x[4]), math.tan(x[4])
     R, dRr, dRp, dRy = _rotations_kernel(x[3], x[4], x[5])
@@ -780,11 +745,9 @@ __all__ = [
     "CHI2_2DOF_99",
     "EKF",
     "EKFConfig",
-    "euler_rate_matrix",
     "kinematics",
     "pixel_jacobian",
     "reprojection_jacobian",
-    "rotation_derivatives",
     "run_ekf",
     "sigma_from_bound",
     "velocity_segments",
