@@ -114,6 +114,17 @@ def test_cli_track_and_figure(flight, tmp_path) -> None:
     assert fig_detector_error(tmp_path / "again.png", flight[1].dataset) is not None
 
 
+@pytest.mark.parametrize("cold", [True, False])
+def test_cli_track_says_compiling_on_a_cold_cache(flight, tmp_path, monkeypatch, cold) -> None:
+    monkeypatch.setattr("ivpose.estimation.estimator.needs_compiling", lambda: cold)
+    ds_dir = _copy(flight, tmp_path)
+    res = CliRunner().invoke(
+        app, ["track", str(ds_dir / "images"), "--dataset", str(ds_dir), "--quiet"]
+    )
+    assert res.exit_code == 0, res.output
+    assert ("compiling the interval code (first run only" in res.output) == cold
+
+
 def test_track_writes_detections_of_a_dataset_that_has_none(flight, tmp_path) -> None:
     """A dataset with images and sensors but no detections.csv yet (e.g. imported)."""
     ds_dir = _copy(flight, tmp_path)

@@ -37,3 +37,15 @@ def fail(exc: Exception) -> None:
 
     Console(stderr=True).print(f"error: {exc}", style="red", markup=False, highlight=False)
     raise typer.Exit(2)
+
+
+def compile_notice(console) -> None:
+    """Say so on ``console`` when the interval code must be compiled first (a first run)."""
+    from ivpose.estimation.estimator import needs_compiling
+
+    if needs_compiling():
+        console.print(
+            "compiling the interval code (first run only, 1-3 minutes; not timed)...",
+            markup=False,
+            highlight=False,
+        )

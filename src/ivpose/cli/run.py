@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from ivpose.cli.app import FORCE_HELP, app, fail
+from ivpose.cli.app import FORCE_HELP, app, compile_notice, fail
 from ivpose.fusion import Estimate
 
 
@@ -166,15 +166,9 @@ def _warm_up(console, config) -> float:
     """Compile or load the Numba code before the timed loop; say so on a first run."""
     import time
 
-    from ivpose.estimation.estimator import needs_compiling
     from ivpose.evaluation.experiment import warm_up
 
-    if needs_compiling():
-        console.print(
-            "compiling the interval code (first run only, 1-3 minutes; not timed)...",
-            markup=False,
-            highlight=False,
-        )
+    compile_notice(console)
     t0 = time.perf_counter()
     warm_up(config)
     return time.perf_counter() - t0

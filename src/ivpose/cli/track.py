@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from ivpose.cli.app import app, fail
+from ivpose.cli.app import app, compile_notice, fail
 
 #: Rejected markers listed one by one in the summary (the rest are counted).
 MAX_REPORTED = 10
@@ -49,6 +49,7 @@ def track_command(
         n_frames = load_dataset(dataset, require_detections=False).n_frames
     except ValueError as exc:
         fail(exc)
+    compile_notice(console)
     columns = (
         TextColumn("[bold]tracking"),
         BarColumn(),
