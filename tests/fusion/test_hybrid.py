@@ -151,3 +151,33 @@ def test_cli_run_estimate_option(tmp_path):
     bad = runner.invoke(app, ["run", str(tmp_path / "ds"), "--out", str(tmp_path / "x"),
                               "--estimate", "mean"])  # fmt: skip
     assert bad.exit_code == 2 and not (tmp_path / "x").exists()
+
+
+def test_predict_epoch_states_equal_the_filters_predictions_bit_for_bit():
+    """The cached propagation of predict epochs gives exactly ``EKF.predict``'s states."""
+    from ivpose.baselines.ekf import velocity_segments
+    from ivpose.fusion.hybrid import _StatePropagator
+
+    rng = np.random.default_rng(3)
+    times = np.cumsum(rng.uniform(0.004, 0.03, 60)) + 1.0
+    rates = rng.normal(0.0, 0.5, (60, 3))
+    velocity = np.column_stack([times, rng.normal(0.0, 1.0, (60, 3)), rates])
+    cfg = EKFConfig.from_bounds(paper_bounds())
+    ekf = EKF(None, cfg, np.array([0.3, -0.2, 1.0, 0.1, -0.05, 3.1]))
+    prop = _StatePropagator(velocity)
+    t0 = float(times[3]) + 0.001
+    prop.start(t0, ekf)
+    # increasing times, some on row times, past the last row, then an earlier time again
+    queries = [t0, t0 + 0.002, float(times[5]), float(times[5]) + 1e-9, float(times[20]) - 1e-3,
+               float(times[59]), float(times[59]) + 0.5, float(times[8])]  # fmt: skip
+    for t in queries:
+        ref = EKF(None, cfg, ekf.x)
+        for dt, u in velocity_segments(velocity, t0, t):
+            ref.predict(dt, u)
+        assert prop.at(t).tobytes() == ref.x.tobytes(), t
+    # before the first row: the first row holds
+    prop.start(0.5, ekf)
+    ref = EKF(None, cfg, ekf.x)
+    for dt, u in velocity_segments(velocity, 0.5, float(times[2]) + 0.01):
+        ref.predict(dt, u)
+    assert prop.at(float(times[2]) + 0.01).tobytes() == ref.x.tobytes()

@@ -98,18 +98,31 @@ def sigma_from_bound(bound: float) -> float:
 # ----------------------------------------------------------------------------
 
 
-def rotation_derivatives(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
-    """``R_wr`` and its partial derivatives w.r.t. roll, pitch and yaw (each ``(3, 3)``)."""
+def _axis_rotations(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
+    """``Rx(roll), Ry(pitch), Rz(yaw)`` and the sines and cosines they are made of."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    return rx, ry, rz, cr, sr, cp, sp, cy, sy
+
+
+def rotation_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """``R_wr = Rz(yaw) Ry(pitch) Rx(roll)``, the same floats as :func:`rotation_derivatives`."""
+    rx, ry, rz = _axis_rotations(roll, pitch, yaw)[:3]
+    return rz @ ry @ rx
+
+
+def rotation_derivatives(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
+    """``R_wr`` and its partial derivatives w.r.t. roll, pitch and yaw (each ``(3, 3)``)."""
+    rx, ry, rz, cr, sr, cp, sp, cy, sy = _axis_rotations(roll, pitch, yaw)
     drx = np.array([[0.0, 0.0, 0.0], [0.0, -sr, -cr], [0.0, cr, -sr]])
     dry = np.array([[-sp, 0.0, cp], [0.0, 0.0, 0.0], [-cp, 0.0, -sp]])
     drz = np.array([[-sy, -cy, 0.0], [cy, -sy, 0.0], [0.0, 0.0, 0.0]])
-    return rz @ ry @ rx, rz @ ry @ drx, rz @ dry @ rx, drz @ ry @ rx
+    rzy = rz @ ry  # the matrix products associate to the left: (rz @ ry) @ rx
+    return rzy @ rx, rzy @ drx, rz @ dry @ rx, drz @ ry @ rx
 
 
 def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
@@ -148,6 +161,31 @@ def kinematics(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     G[0:3, 0:3] = R
     G[3:6, 3:6] = E
     return np.concatenate([R @ v, E @ w]), A, G
+
+
+def pose_rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``f(x, u)`` of :func:`kinematics` without the Jacobians (the same floats)."""
+    R = rotation_matrix(x[3], x[4], x[5])
+    E = euler_rate_matrix(x[3], x[4])
+    return np.concatenate([R @ u[:3], E @ u[3:]])
+
+
+def integrate_pose(x: np.ndarray, dt: float, u: np.ndarray, max_step: float) -> np.ndarray:
+    """The state :meth:`EKF.predict` reaches over ``dt`` (same sub-steps and floats), no covariance.
+
+    For point estimates only (:mod:`ivpose.fusion.hybrid`'s predict epochs):
+    the Jacobians and the covariance of :meth:`EKF.predict` are skipped.
+    """
+    if dt <= 0.0:
+        return x
+    u = np.asarray(u, float)
+    n = max(1, math.ceil(dt / max_step - 1e-9))
+    h = dt / n
+    for _ in range(n):
+        x_mid = x + 0.5 * h * pose_rate(x, u)
+        x = x + h * pose_rate(x_mid, u)
+    x[_ANGLES] = wrap_angle(x[_ANGLES])
+    return x
 
 
 def pixel_jacobian(camera: Camera, p_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -689,10 +727,13 @@ __all__ = [
     "EKF",
     "EKFConfig",
     "euler_rate_matrix",
+    "integrate_pose",
     "kinematics",
     "pixel_jacobian",
+    "pose_rate",
     "reprojection_jacobian",
     "rotation_derivatives",
+    "rotation_matrix",
     "run_ekf",
     "sigma_from_bound",
     "velocity_segments",

@@ -54,7 +54,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf, velocity_segments
+from ivpose.baselines.ekf import EKF, EKFConfig, integrate_pose, run_ekf
 from ivpose.fusion import Estimate
 from ivpose.model.angles import TWO_PI, angle_contained, wrap_angle
 from ivpose.model.epoch import Epoch
@@ -185,12 +185,48 @@ def _snapshot(ekf: EKF) -> EKF:
     return f
 
 
-def _propagate(ds: Dataset, ekf: EKF, t0: float, t: float) -> np.ndarray:
-    """The state of a copy of ``ekf`` (at ``t0``) predicted to ``t`` with the velocity rows."""
-    f = _snapshot(ekf)
-    for dt, u in velocity_segments(ds.velocity, t0, t):
-        f.predict(dt, u)
-    return f.x
+class _StatePropagator:
+    """The state of an image's filter predicted to later times, integrated once.
+
+    :meth:`at` returns what ``ekf.predict(dt, u)`` over
+    :func:`~ivpose.baselines.ekf.velocity_segments` from the image time would
+    give for the state (the same segments, sub-steps and floats), without the
+    covariance. The state at the end of each whole velocity row is kept, so a
+    run of increasing times integrates each row once instead of once per time.
+    """
+
+    def __init__(self, velocity: np.ndarray) -> None:
+        self.velocity = velocity
+        self.times = velocity[:, 0]
+        self.source: tuple[float, EKF] | None = None
+
+    def start(self, t0: float, ekf: EKF) -> None:
+        """Propagate from the state of ``ekf`` at ``t0`` from now on."""
+        self.source = (t0, ekf)
+        self.max_step = ekf.config.max_step
+        self.t, self.x = t0, ekf.x.copy()
+        # the row in force at t0 (before the first row: the first row)
+        self.k = max(0, int(np.searchsorted(self.times, t0, side="right")) - 1)
+
+    def at(self, t: float) -> np.ndarray:
+        """The state at ``t`` (a new array)."""
+        if len(self.velocity) == 0:
+            return self.x.copy()
+        if t < self.t:  # an earlier time: from the image state again
+            self.start(*self.source)
+        times, last = self.times, len(self.times) - 1
+        while self.k < last and times[self.k + 1] <= t:
+            end = float(times[self.k + 1])
+            if end > self.t:
+                self.x = integrate_pose(
+                    self.x, end - self.t, self.velocity[self.k, 1:], self.max_step
+                )
+                self.t = end
+            self.k += 1
+        if t > self.t:
+            u = self.velocity[self.k, 1:]
+            return integrate_pose(self.x.copy(), t - self.t, u, self.max_step)
+        return self.x.copy()
 
 
 def run_hybrid(
@@ -236,6 +272,7 @@ def run_hybrid(
     filt = {int(e.frame): e for e in run_ekf(ds, cfg, after_frame=hook)}
     out: list[Epoch] = []
     last: tuple[float, EKF] | None = None  # the latest image state before a predict epoch
+    propagator = _StatePropagator(ds.velocity)
     suspect = False
     for e in set_epochs:  # in time order (run_flight's order)
         new = copy.copy(e)
@@ -243,6 +280,8 @@ def run_hybrid(
         if e.kind == "image":
             i = frame_index[int(e.frame)]
             last = (float(ds.frame_t[i]), hook.states[i]) if i in hook.states else None
+            if last is not None:
+                propagator.start(*last)
             suspect = i in hook.suspect
         if not (e.ok and e.lo is not None):
             out.append(new)
@@ -255,7 +294,7 @@ def run_hybrid(
             new.extra["hybrid_projected"] = int(f.extra.get("hybrid_projected", 0))
             new.extra["hybrid_suspect"] = int(f.extra.get("hybrid_suspect", 0))
         else:
-            x = None if last is None else _propagate(ds, last[1], last[0], float(e.t))
+            x = None if last is None else propagator.at(float(e.t))
             projected = 0
             if x is not None and not suspect:
                 gap, x = outside(x, lo, hi)
