@@ -330,3 +330,27 @@ def test_rows_before_the_first_velocity_row_are_unknown(template: Dataset) -> No
     ds.altitude[0, 0] = 0.015
     lo, hi = _prior(ds, 0)
     assert lo[2] == -np.inf and hi[2] == np.inf
+
+
+def test_row_store_keeps_the_live_rows_in_order_with_bounded_memory():
+    """Appends at the end and drops at the front give the rows a list would, in little memory."""
+    from ivpose.estimation.rowstore import MIN_CAPACITY, RowStore
+
+    rng = np.random.default_rng(0)
+    store, ref, t, most = RowStore((), (2,)), [], 0.0, 0
+    for _ in range(2000):
+        m = int(rng.integers(0, 5))
+        times = t + np.arange(1, m + 1, dtype=float)
+        vals = rng.normal(size=(m, 2))
+        t += m
+        store.append(times, vals)
+        ref.extend(zip(times.tolist(), vals.tolist(), strict=True))
+        most = max(most, len(ref))
+        k = int(rng.integers(0, 4))
+        store.drop_front(k)
+        del ref[:k]
+        assert len(store) == len(ref)
+        assert store.view(0).tolist() == [r[0] for r in ref]
+        assert store.view(1).tolist() == [r[1] for r in ref]
+        assert store.view(0).flags.c_contiguous and store.view(1).flags.c_contiguous
+        assert store._data[0].shape[0] <= max(MIN_CAPACITY, 2 * most)

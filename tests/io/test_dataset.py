@@ -687,3 +687,44 @@ def test_detection_outside_image_limit(folder: Path, col: int, value: str, ok: b
         load_dataset(folder)
     else:
         refused(folder, "detections.csv line 6", "by more than bounds.pixel (4.5 px)")
+
+
+def _table_or_error(read, path: Path, expected, keep_extra: bool, required: set[str]):
+    try:
+        t = read(path, expected, keep_extra, required)
+    except DatasetError as exc:
+        return str(exc)
+    return t.name, t.columns, t.lines
+
+
+def test_column_reader_matches_the_csv_module_on_plain_files(tmp_path: Path) -> None:
+    """Same table, or the same first error (file, line, message), as the line-by-line reader."""
+    from ivpose.io.dataset import _read_plain_table, _read_with_csv
+
+    rng = np.random.default_rng(7)
+    expected = ("t", "a", "b")
+    cells = ["1", "2.5", "", " ", " 3 ", "x", "-0", "1e3"]
+    n_errors = 0
+    for trial in range(300):
+        header = ["t", "a", "b"] + (["extra"] if trial % 3 == 0 else [])
+        if trial % 17 == 0:
+            header = ["t", "b", "a"]
+        out = ["# comment", ",".join(header)]
+        for _ in range(int(rng.integers(0, 6))):
+            width = len(header) + (int(rng.integers(-1, 2)) if rng.random() < 0.15 else 0)
+            out.append(",".join(str(rng.choice(cells)) for _ in range(max(width, 1))))
+            if rng.random() < 0.1:
+                out.append("   ")
+        path = tmp_path / f"f{trial}.csv"
+        path.write_text("\n".join(out) + "\n", encoding="utf-8")
+        required = {"t", "a"} if trial % 2 else set(expected)
+        keep = trial % 4 == 1
+        fast = _table_or_error(_read_plain_table, path, expected, keep, required)
+        slow = _table_or_error(_read_with_csv, path, expected, keep, required)
+        assert fast == slow, path.read_text()
+        n_errors += isinstance(slow, str)
+    assert 30 < n_errors < 270  # both outcomes were exercised
+    # quoted fields are left to the csv module
+    path = tmp_path / "quoted.csv"
+    path.write_text('t,a,b\n1,"2",3\n', encoding="utf-8")
+    assert _read_plain_table(path, expected, False, set(expected)) is None

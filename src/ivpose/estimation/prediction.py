@@ -84,6 +84,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ivpose.estimation.rowstore import RowStore
 from ivpose.interval import core as ia
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.interval.rounding import add_down, add_up, decimal_box, next_up
@@ -574,8 +575,9 @@ class Predictor:
         if not (vb >= 0.0 and wb >= 0.0 and math.isfinite(vb) and math.isfinite(wb)):
             raise ValueError("velocity and angular-rate bounds must be finite and >= 0")
         self.velocity_bound, self.rate_bound = vb, wb
-        self.times = np.ascontiguousarray(vel[:, 0])
-        self.rows_lo, self.rows_hi = _row_boxes(np.ascontiguousarray(vel[:, 1:]), vb, wb)
+        # times, lower and upper input boxes of the rows kept (views: times, rows_lo, rows_hi)
+        self._rows = RowStore((), (6,), (6,))
+        self._rows.append(vel[:, 0], *_row_boxes(np.ascontiguousarray(vel[:, 1:]), vb, wb))
         self.max_step = _check_step(max_step)
         self.tight = bool(tight)
         self.n_refine = int(n_refine)
@@ -592,16 +594,31 @@ class Predictor:
             return
         if not np.isfinite(vel).all():
             raise ValueError("velocity rows contain NaN or infinite values")
-        times = np.concatenate([self.times, vel[:, 0]])
-        if not (np.diff(times) > 0).all():
+        ordered = vel[0, 0] > self.times[-1]
+        if vel.shape[0] > 1:
+            ordered = ordered and (np.diff(vel[:, 0]) > 0).all()
+        if not ordered:
             raise ValueError(
                 f"velocity times must be strictly increasing (row at t={vel[0, 0]!r} after "
                 f"t={self.times[-1]!r})"
             )
         lo, hi = _row_boxes(np.ascontiguousarray(vel[:, 1:]), self.velocity_bound, self.rate_bound)
-        self.times = np.ascontiguousarray(times)
-        self.rows_lo = np.ascontiguousarray(np.concatenate([self.rows_lo, lo]))
-        self.rows_hi = np.ascontiguousarray(np.concatenate([self.rows_hi, hi]))
+        self._rows.append(vel[:, 0], lo, hi)
+
+    @property
+    def times(self) -> np.ndarray:
+        """Times of the rows kept (a view, valid until the next :meth:`extend`)."""
+        return self._rows.view(0)
+
+    @property
+    def rows_lo(self) -> np.ndarray:
+        """Lower corners ``(n, 6)`` of the rows' input boxes."""
+        return self._rows.view(1)
+
+    @property
+    def rows_hi(self) -> np.ndarray:
+        """Upper corners ``(n, 6)`` of the rows' input boxes."""
+        return self._rows.view(2)
 
     def discard_before(self, t: float) -> None:
         """Forget the rows that end before ``t`` (the row in force at ``t`` is kept).
@@ -611,9 +628,7 @@ class Predictor:
         """
         i = int(np.searchsorted(self.times, t, side="right")) - 1
         if i > 0:
-            self.times = self.times[i:].copy()
-            self.rows_lo = self.rows_lo[i:].copy()
-            self.rows_hi = self.rows_hi[i:].copy()
+            self._rows.drop_front(i)
 
     def input_box(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The input box ``[u]`` in force at time ``t``."""

@@ -15,6 +15,7 @@ import numpy as np
 
 from ivpose.estimation.frame import prior_box
 from ivpose.estimation.prediction import Predictor
+from ivpose.estimation.rowstore import RowStore
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.interval.rounding import decimal_box
 from ivpose.model.angles import PITCH, ROLL, YAW, Z, covers_circle, intersect_boxes
@@ -37,18 +38,26 @@ class RowBuffer:
     """Time-stamped rows ``(n, w)`` (time first), appended in increasing time order."""
 
     def __init__(self, width: int, name: str) -> None:
-        self.rows = np.empty((0, width))
+        self._store = RowStore((width,))
+        self.width = width
         self.name = name
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The rows kept, ``(n, w)`` (a view, valid until the next :meth:`extend`)."""
+        return self._store.view(0)
 
     def extend(self, rows: np.ndarray) -> None:
         """Append rows ``(m, w)``; times must increase strictly."""
-        rows = np.asarray(rows, float).reshape(-1, self.rows.shape[1])
+        rows = np.asarray(rows, float).reshape(-1, self.width)
         if rows.shape[0] == 0:
             return
-        times = np.concatenate([self.rows[-1:, 0], rows[:, 0]])
-        if not (np.diff(times) > 0).all():
+        ordered = (np.diff(rows[:, 0]) > 0).all() if rows.shape[0] > 1 else True
+        if len(self._store):
+            ordered = ordered and rows[0, 0] > self.rows[-1, 0]
+        if not ordered:
             raise ValueError(f"{self.name} times must increase strictly (row at t={rows[0, 0]!r})")
-        self.rows = np.concatenate([self.rows, rows])
+        self._store.append(rows)
 
     def latest(self, t: float) -> int | None:
         """Index of the spec's row for time ``t``, ``None`` when none is recent enough."""
@@ -58,12 +67,12 @@ class RowBuffer:
         """Forget the rows older than ``t``, keeping the latest one before ``t``."""
         k = int(np.searchsorted(self.rows[:, 0], t, side="right")) - 1
         if k > 0:
-            self.rows = self.rows[k:].copy()
+            self._store.drop_front(k)
 
     @property
     def oldest(self) -> float:
         """Time of the oldest row kept (``inf`` when empty)."""
-        return float(self.rows[0, 0]) if len(self.rows) else np.inf
+        return float(self.rows[0, 0]) if len(self._store) else np.inf
 
 
 class SensorRows:

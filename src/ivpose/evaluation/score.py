@@ -231,7 +231,7 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
         yaw = np.degrees(np.abs(wrap_angle(d[:, 5])))
     n_hit = hits["image"][0] + hits["predict"][0]
     n_all = hits["image"][1] + hits["predict"][1]
-    truth_of = dataset.truth_at if has_truth else None
+    truth_of = _truth_lookup(dataset, epochs) if has_truth else None
     return Score(
         n_epochs=len(epochs),
         n_image=len(image),
@@ -255,6 +255,24 @@ def score(dataset: Dataset, epochs: list[Epoch]) -> Score:
         protection=protection_summary(epochs, truth_of),
         covariance=covariance_integrity(epochs, truth_of) if has_truth else None,
     )
+
+
+def _truth_lookup(dataset: Dataset, epochs: Sequence[Epoch]):
+    """``dataset.truth_at`` with the epochs' times interpolated in one vectorized call.
+
+    :meth:`~ivpose.model.flight.Dataset.truth_at_many` interpolates each time
+    independently, so the rows are those ``truth_at`` gives; other times
+    fall back to ``truth_at``.
+    """
+    t = [float(e.t) for e in epochs]
+    rows = dataset.truth_at_many(np.array(t, float))
+    table = {ti: (None if np.isnan(row[0]) else row) for ti, row in zip(t, rows, strict=True)}
+
+    def truth_at(ti: float) -> np.ndarray | None:
+        key = float(ti)
+        return table[key] if key in table else dataset.truth_at(key)
+
+    return truth_at
 
 
 #: Keys of :func:`protection_summary` that need no ground truth.

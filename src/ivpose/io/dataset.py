@@ -185,7 +185,7 @@ def read_csv_table(
     keep_extra: bool = False,
     required: Sequence[str] | None = None,
 ) -> _Table:
-    """Read a spec CSV file with the ``csv`` module.
+    """Read a spec CSV file (``csv`` module rules; unquoted files column by column).
 
     Parameters
     ----------
@@ -198,8 +198,18 @@ def read_csv_table(
     required : sequence of str, optional
         Columns that may not be empty (default: all of ``expected``).
     """
-    name = path.name
     required = set(expected if required is None else required)
+    fast = _read_plain_table(path, expected, keep_extra, required)
+    if fast is not None:
+        return fast
+    return _read_with_csv(path, expected, keep_extra, required)
+
+
+def _read_with_csv(
+    path: Path, expected: Sequence[str], keep_extra: bool, required: set[str]
+) -> _Table:
+    """:func:`read_csv_table` line by line with the ``csv`` module (quoted fields)."""
+    name = path.name
     header: list[str] | None = None
     cols: list[str] = []
     columns: dict[str, list[str]] = {}
@@ -231,6 +241,49 @@ def read_csv_table(
         lines.append(lineno)
     if header is None:
         raise DatasetError(f"{name}: no header line (expected '{','.join(expected)}')")
+    return _Table(name, columns, lines)
+
+
+def _read_plain_table(
+    path: Path, expected: Sequence[str], keep_extra: bool, required: set[str]
+) -> _Table | None:
+    """:func:`read_csv_table` of a file without quotes or NUL, column by column (None otherwise).
+
+    Without a quote character the ``csv`` module splits each line at every
+    comma, as ``str.split(",")`` does, so the table, and the first error in
+    line order with the same message, come out of whole-column operations
+    instead of a Python loop over the cells of every line.
+    """
+    name = path.name
+    numbered = list(_data_lines(path))
+    if any('"' in line or "\x00" in line for _, line in numbered):
+        return None
+    if not numbered:
+        raise DatasetError(f"{name}: no header line (expected '{','.join(expected)}')")
+    header = [cell.strip() for cell in numbered[0][1].split(",")]
+    _check_header(name, numbered[0][0], header, expected)
+    cols = header if keep_extra else list(expected)
+    body = numbered[1:]
+    lines = [lineno for lineno, _ in body]
+    rows = [line.split(",") for _, line in body]
+    width = len(header)
+    n_ok = next((k for k, row in enumerate(rows) if len(row) != width), len(rows))
+    fields = list(zip(*rows[:n_ok], strict=True)) if n_ok else [()] * width
+    columns = {c: [cell.strip() for cell in fields[j]] for j, c in enumerate(cols)}
+    # the first empty required cell before any line of the wrong length, in line then column order
+    first_empty = None
+    for c in cols:
+        if c in required and "" in columns[c]:
+            k = columns[c].index("")
+            if first_empty is None or k < first_empty[0]:
+                first_empty = (k, c)
+    if first_empty is not None:
+        k, c = first_empty
+        raise DatasetError(f"{name} line {lines[k]}: empty value in column '{c}'")
+    if n_ok < len(rows):
+        raise DatasetError(
+            f"{name} line {lines[n_ok]}: {len(rows[n_ok])} fields, the header has {width}"
+        )
     return _Table(name, columns, lines)
 
 
