@@ -120,15 +120,20 @@ def pin_to_one_core() -> int | None:
     return cpu
 
 
-def _timed_run(args: list[str]) -> tuple[float, float]:
+def _timed_run(args: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
     """Wall and CPU (user + system) seconds of one child process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, cpu
+
+
+def _code_env(src: str | os.PathLike) -> dict[str, str]:
+    """The environment of a child that imports ``ivpose`` from the source folder ``src``."""
+    return {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
 
 
 def run_process_bench(
@@ -137,6 +142,7 @@ def run_process_bench(
     seed: int = 0,
     repeat: int = 2,
     duration: float | None = None,
+    baseline: str | os.PathLike | None = None,
 ) -> dict:
     """Whole ``python -m ivpose run`` processes on simulated flights, as real-time factors.
 
@@ -145,42 +151,71 @@ def run_process_bench(
     is kept. ``loop`` is the estimator loop (``meta.wall_time_s`` of
     ``summary.json``), ``process`` the whole command (interpreter start-up,
     imports, loading, warm-up, scoring, writing).
+
+    ``baseline``: the source folder (``.../src``) of another version of
+    ivpose, run the same way, its runs alternating with this version's
+    (read the ratios on a shared machine); the table then shows both and
+    the speed-up (before / after) of each figure.
     """
     from ivpose.io.dataset import write_dataset
 
     console = console or Console()
-    rows = {}
+    codes = {"after": _code_env(Path(__file__).resolve().parents[2])}
+    if baseline is not None:
+        codes = {"before": _code_env(baseline), **codes}
+    rows: dict = {}
     with tempfile.TemporaryDirectory(prefix="ivpose-bench-") as tmp:
         for name in scenarios:
             ds = simulate(name, seed=seed, duration=duration)
-            folder, out = Path(tmp) / name, Path(tmp) / f"{name}-result"
+            folder = Path(tmp) / name
             write_dataset(ds, folder)
-            args = [sys.executable, "-m", "ivpose", "run", str(folder), "--out", str(out),
-                    "--quiet", "--force"]  # fmt: skip
-            _timed_run(args)  # the Numba cache is loaded (or compiled) once, untimed
-            best = min(_timed_run(args) for _ in range(repeat))
-            meta = json.loads((out / "summary.json").read_text())["meta"]
             flight_s = float(ds.frame_t[-1] - ds.frame_t[0])
-            rows[name] = {
-                "flight_s": flight_s,
-                "loop_s": float(meta["wall_time_s"]),
-                "loop_rtf": flight_s / float(meta["wall_time_s"]),
-                "process_s": best[0],
-                "process_cpu_s": best[1],
-                "process_rtf": flight_s / best[0],
-                "process_cpu_rtf": flight_s / best[1],
-            }
-    table = Table(title="ivpose run, whole process (python -m ivpose run, best of "
-                  f"{repeat}, warm Numba cache)")  # fmt: skip
-    for col in ("flight", "s", "loop s", "loop ×rt", "vs 100×", "process s", "cpu s",
+            runs: dict[str, list] = {code: [] for code in codes}
+            args = {
+                code: [sys.executable, "-m", "ivpose", "run", str(folder), "--out",
+                       str(Path(tmp) / f"{name}-{code}"), "--quiet", "--force"]
+                for code in codes
+            }  # fmt: skip
+            for code, env in codes.items():  # the Numba cache is loaded (or compiled), untimed
+                _timed_run(args[code], env)
+            for _ in range(repeat):
+                for code, env in codes.items():
+                    wall, cpu = _timed_run(args[code], env)
+                    summary = Path(tmp) / f"{name}-{code}" / "summary.json"
+                    loop = float(json.loads(summary.read_text())["meta"]["wall_time_s"])
+                    runs[code].append((loop, wall, cpu))
+            for code in codes:
+                loop = min(r[0] for r in runs[code])
+                wall = min(r[1] for r in runs[code])
+                cpu = min(r[2] for r in runs[code])
+                rows[(name, code)] = {
+                    "flight_s": flight_s,
+                    "loop_s": loop,
+                    "loop_rtf": flight_s / loop,
+                    "process_s": wall,
+                    "process_cpu_s": cpu,
+                    "process_rtf": flight_s / wall,
+                    "process_cpu_rtf": flight_s / cpu,
+                }
+    title = (f"ivpose run, whole process (python -m ivpose run, best of {repeat}, warm Numba "
+             "cache; targets: loop 100x, process 40x real time)")  # fmt: skip
+    table = Table(title=title)
+    for col in ("flight", "code", "s", "loop s", "loop ×rt", "vs 100×", "process s", "cpu s",
                 "process ×rt", "cpu ×rt", "vs 40×"):  # fmt: skip
         table.add_column(col, justify="right")
-    for name, r in rows.items():
+    for (name, code), r in rows.items():
         table.add_row(
-            name, f"{r['flight_s']:.0f}", f"{r['loop_s']:.2f}", f"{r['loop_rtf']:.0f}",
+            name, code, f"{r['flight_s']:.0f}", f"{r['loop_s']:.2f}", f"{r['loop_rtf']:.0f}",
             f"{r['loop_rtf'] / LOOP_TARGET:.2f}", f"{r['process_s']:.2f}",
             f"{r['process_cpu_s']:.2f}", f"{r['process_rtf']:.0f}",
             f"{r['process_cpu_rtf']:.0f}", f"{r['process_rtf'] / PROCESS_TARGET:.2f}",
         )  # fmt: skip
+        if code == "after" and (name, "before") in rows:
+            b = rows[(name, "before")]
+            table.add_row(
+                name, "speed-up", "", f"{b['loop_s'] / r['loop_s']:.2f}×", "", "",
+                f"{b['process_s'] / r['process_s']:.2f}×",
+                f"{b['process_cpu_s'] / r['process_cpu_s']:.2f}×", "", "", "",
+            )  # fmt: skip
     console.print(table)
     return rows

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
 from ivpose.cli.app import app
@@ -16,6 +18,13 @@ def bench_command(
     duration: float | None = typer.Option(
         None, "--duration", help="Flight benchmark: only the first S seconds."
     ),
+    baseline: str | None = typer.Option(
+        None,
+        "--baseline",
+        help="Process benchmark: also run the ivpose in this source folder (another "
+        "checkout's src/), alternating, and print the speed-ups.",
+    ),
+    repeat: int = typer.Option(2, "--repeat", help="Process benchmark: timed runs per code."),
 ) -> None:
     """Benchmarks, measured side by side in one run (ours vs codac)."""
     from rich.console import Console
@@ -43,7 +52,9 @@ def bench_command(
     if part in ("all", "process"):
         from ivpose.bench.flight import run_process_bench
 
-        run_process_bench(console, duration=duration)
+        if baseline is not None and not (Path(baseline) / "ivpose" / "__init__.py").is_file():
+            raise typer.BadParameter(f"--baseline {baseline}: no ivpose/__init__.py in it")
+        run_process_bench(console, duration=duration, baseline=baseline, repeat=repeat)
     if part in ("all", "tightness"):
         from ivpose.bench.tightness import run_tightness_bench
 
