@@ -620,16 +620,29 @@ class FlightFeed:
     def __init__(self, flight: Dataset, est: Estimator) -> None:
         self.flight, self.est = flight, est
         self.next = {"velocity": 0, "attitude": 0, "altitude": 0}
+        self.tables = {
+            "velocity": flight.velocity, "attitude": flight.attitude, "altitude": flight.altitude,
+        }  # fmt: skip
+        # increasing times as floats: the next stop is found by stepping on from the last
+        # one (a few comparisons per epoch, the searchsorted of the rest when not sorted)
+        self.times = {
+            name: (t.tolist() if t.size < 2 or bool((t[1:] > t[:-1]).all()) else None)
+            for name, t in ((n, np.asarray(tab[:, 0], float)) for n, tab in self.tables.items())
+        }
 
     def until(self, t: float) -> None:
-        f, est = self.flight, self.est
-        for name, table in (
-            ("velocity", f.velocity),
-            ("attitude", f.attitude),
-            ("altitude", f.altitude),
-        ):
+        est = self.est
+        for name, table in self.tables.items():
             start = self.next[name]
-            stop = int(np.searchsorted(table[:, 0], t, side="right"))
+            times = self.times[name]
+            if times is None:
+                stop = int(np.searchsorted(table[:, 0], t, side="right"))
+            else:  # searchsorted(side="right") on sorted times, from the last stop
+                stop, n = start, len(times)
+                if not (stop == 0 or times[stop - 1] <= t) or t != t:  # earlier t, or NaN
+                    stop = int(np.searchsorted(table[:, 0], t, side="right"))
+                while stop < n and times[stop] <= t:
+                    stop += 1
             if stop > start:
                 if name == "velocity":
                     est.add_velocity(table[start:stop])

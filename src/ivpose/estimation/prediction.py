@@ -596,7 +596,7 @@ class Predictor:
             raise ValueError("velocity rows contain NaN or infinite values")
         ordered = vel[0, 0] > self.times[-1]
         if vel.shape[0] > 1:
-            ordered = ordered and (np.diff(vel[:, 0]) > 0).all()
+            ordered = ordered and (vel[1:, 0] > vel[:-1, 0]).all()
         if not ordered:
             raise ValueError(
                 f"velocity times must be strictly increasing (row at t={vel[0, 0]!r} after "

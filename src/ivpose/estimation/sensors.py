@@ -52,7 +52,7 @@ class RowBuffer:
         rows = np.asarray(rows, float).reshape(-1, self.width)
         if rows.shape[0] == 0:
             return
-        ordered = (np.diff(rows[:, 0]) > 0).all() if rows.shape[0] > 1 else True
+        ordered = (rows[1:, 0] > rows[:-1, 0]).all() if rows.shape[0] > 1 else True
         if len(self._store):
             ordered = ordered and rows[0, 0] > self.rows[-1, 0]
         if not ordered:
