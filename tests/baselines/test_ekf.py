@@ -377,3 +377,45 @@ def test_epochs_carry_their_covariance(flight, tmp_path):
     c = score(ds, back).covariance
     assert c is not None and c["n_epochs"] == len(ok)
     assert 0.0 <= c["box3sigma_rate"] <= 1.0 and c["nees_mean"] > 0.0
+
+
+def _pixel_jacobian_numpy(camera, p_c):
+    """The array formulation of ``pixel_jacobian`` (the reference of its compiled loop)."""
+    X, Y, Z = p_c[:, 0], p_c[:, 1], p_c[:, 2]
+    a, b = X / Z, Y / Z
+    k1, k2, p1, p2, k3 = camera.distortion
+    r2 = a * a + b * b
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    d_radial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)
+    ad = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
+    bd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
+    dad_da = radial + 2.0 * a * a * d_radial + 2.0 * p1 * b + 6.0 * p2 * a
+    cross = 2.0 * a * b * d_radial + 2.0 * p1 * a + 2.0 * p2 * b
+    dbd_db = radial + 2.0 * b * b * d_radial + 6.0 * p1 * b + 2.0 * p2 * a
+    iz = 1.0 / Z
+    J = np.empty((len(p_c), 2, 3))
+    J[:, 0, 0] = camera.fx * dad_da * iz
+    J[:, 0, 1] = camera.fx * cross * iz
+    J[:, 0, 2] = -camera.fx * (dad_da * a + cross * b) * iz
+    J[:, 1, 0] = camera.fy * cross * iz
+    J[:, 1, 1] = camera.fy * dbd_db * iz
+    J[:, 1, 2] = -camera.fy * (cross * a + dbd_db * b) * iz
+    uv = np.column_stack([camera.fx * ad + camera.cx, camera.fy * bd + camera.cy])
+    return uv, J
+
+
+def test_compiled_pixel_jacobian_gives_the_floats_of_the_array_formulation():
+    """Bit for bit (the EKF's estimates, hence the hybrid's, do not move)."""
+    from ivpose.model.camera import Camera
+
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        dist = rng.normal(0.0, 0.1, 5) * (trial % 4 != 0)
+        cam = Camera(
+            width=640, height=480, fx=float(rng.uniform(300, 900)), fy=float(rng.uniform(300, 900)),
+            cx=float(rng.uniform(200, 400)), cy=float(rng.uniform(150, 300)), distortion=dist,
+        )  # fmt: skip
+        p_c = np.column_stack([rng.normal(0, 1, 9), rng.normal(0, 1, 9), rng.uniform(0.5, 9, 9)])
+        uv, J = pixel_jacobian(cam, p_c)
+        uv_ref, J_ref = _pixel_jacobian_numpy(cam, p_c)
+        assert uv.tobytes() == uv_ref.tobytes() and J.tobytes() == J_ref.tobytes()

@@ -354,3 +354,21 @@ def test_row_store_keeps_the_live_rows_in_order_with_bounded_memory():
         assert store.view(1).tolist() == [r[1] for r in ref]
         assert store.view(0).flags.c_contiguous and store.view(1).flags.c_contiguous
         assert store._data[0].shape[0] <= max(MIN_CAPACITY, 2 * most)
+
+
+def test_flight_feed_gives_the_rows_up_to_each_time_in_any_order_of_calls():
+    """``until(t)`` hands over exactly the rows with time <= t not given yet (searchsorted rule)."""
+    ds = simulate("paper", seed=1, duration=3.0)
+    est = Estimator.for_flight(ds, EstimatorConfig())
+    feed = FlightFeed(ds, est)
+    given = {"velocity": 0, "attitude": 0, "altitude": 0}
+    ts = [0.2, 0.2, 0.5, float(ds.attitude[10, 0]), 0.3, 1.0, float(ds.velocity[150, 0]), 2.0]
+    for t in [*ts, float("nan")]:
+        feed.until(t)
+        for name in given:
+            table = getattr(ds, name)
+            given[name] = max(given[name], int(np.searchsorted(table[:, 0], t, side="right")))
+        assert len(est.predictor.times) == given["velocity"]
+        assert len(est.sensors.attitude.rows) == given["attitude"]
+        assert len(est.sensors.altitude.rows) == given["altitude"]
+    assert given["velocity"] == len(ds.velocity)  # NaN: every row, as searchsorted puts NaN last

@@ -72,6 +72,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
 from ivpose.model.angles import wrap_angle
@@ -206,29 +207,45 @@ def pixel_jacobian(camera: Camera, p_c: np.ndarray) -> tuple[np.ndarray, np.ndar
     J : ndarray, shape (n, 2, 3)
         ``d(u, v) / d(X, Y, Z)``.
     """
-    p_c = np.atleast_2d(np.asarray(p_c, float))
-    X, Y, Z = p_c[:, 0], p_c[:, 1], p_c[:, 2]
-    a, b = X / Z, Y / Z
-    k1, k2, p1, p2, k3 = camera.distortion
-    r2 = a * a + b * b
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    d_radial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
-    ad = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
-    bd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
-    # d(a', b') / d(a, b)
-    dad_da = radial + 2.0 * a * a * d_radial + 2.0 * p1 * b + 6.0 * p2 * a
-    cross = 2.0 * a * b * d_radial + 2.0 * p1 * a + 2.0 * p2 * b  # da'/db = db'/da
-    dbd_db = radial + 2.0 * b * b * d_radial + 6.0 * p1 * b + 2.0 * p2 * a
-    # chain with d(a, b) / d(X, Y, Z) = [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]] and the focal lengths
-    iz = 1.0 / Z
-    J = np.empty((len(p_c), 2, 3))
-    J[:, 0, 0] = camera.fx * dad_da * iz
-    J[:, 0, 1] = camera.fx * cross * iz
-    J[:, 0, 2] = -camera.fx * (dad_da * a + cross * b) * iz
-    J[:, 1, 0] = camera.fy * cross * iz
-    J[:, 1, 1] = camera.fy * dbd_db * iz
-    J[:, 1, 2] = -camera.fy * (cross * a + dbd_db * b) * iz
-    uv = np.column_stack([camera.fx * ad + camera.cx, camera.fy * bd + camera.cy])
+    p_c = np.ascontiguousarray(np.atleast_2d(np.asarray(p_c, float)))
+    k1, k2, p1, p2, k3 = (float(k) for k in camera.distortion)
+    fx, fy, cx, cy = (float(v) for v in (camera.fx, camera.fy, camera.cx, camera.cy))
+    return _pixel_jacobian_kernel(p_c, fx, fy, cx, cy, k1, k2, p1, p2, k3)
+
+
+@njit(cache=True, error_model="numpy")
+def _pixel_jacobian_kernel(p_c, fx, fy, cx, cy, k1, k2, p1, p2, k3):
+    """:func:`pixel_jacobian` point by point (compiled: a frame's EKF update calls it ~20 times).
+
+    Each value is the same sequence of IEEE operations as the array
+    expressions it replaces (no fused multiply-add: Numba without fastmath
+    does not contract), so the floats are those of the NumPy version.
+    """
+    n = p_c.shape[0]
+    uv = np.empty((n, 2))
+    J = np.empty((n, 2, 3))
+    for i in range(n):
+        X, Y, Z = p_c[i, 0], p_c[i, 1], p_c[i, 2]
+        a, b = X / Z, Y / Z
+        r2 = a * a + b * b
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        d_radial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
+        ad = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
+        bd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
+        # d(a', b') / d(a, b)
+        dad_da = radial + 2.0 * a * a * d_radial + 2.0 * p1 * b + 6.0 * p2 * a
+        cross = 2.0 * a * b * d_radial + 2.0 * p1 * a + 2.0 * p2 * b  # da'/db = db'/da
+        dbd_db = radial + 2.0 * b * b * d_radial + 6.0 * p1 * b + 2.0 * p2 * a
+        # chain with d(a, b) / d(X, Y, Z) = [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]] and the focal lengths
+        iz = 1.0 / Z
+        J[i, 0, 0] = fx * dad_da * iz
+        J[i, 0, 1] = fx * cross * iz
+        J[i, 0, 2] = -fx * (dad_da * a + cross * b) * iz
+        J[i, 1, 0] = fy * cross * iz
+        J[i, 1, 1] = fy * dbd_db * iz
+        J[i, 1, 2] = -fy * (cross * a + dbd_db * b) * iz
+        uv[i, 0] = fx * ad + cx
+        uv[i, 1] = fy * bd + cy
     return uv, J
 
 

@@ -15,6 +15,7 @@ sides as they are.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -259,7 +260,9 @@ def write_results(
 # ----------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=4096)  # extension cells repeat ("0", "nominal", ...)
 def _parse_extra(text: str) -> Any:
+    """An extension cell as int, else float, else text (immutable, so the cache may share it)."""
     for conv in (int, float):
         try:
             return conv(text)
