@@ -372,3 +372,18 @@ def test_flight_feed_gives_the_rows_up_to_each_time_in_any_order_of_calls():
         assert len(est.sensors.attitude.rows) == given["attitude"]
         assert len(est.sensors.altitude.rows) == given["altitude"]
     assert given["velocity"] == len(ds.velocity)  # NaN: every row, as searchsorted puts NaN last
+    # the rows' input boxes, computed once for the table, are those of the checked path
+    ref = Estimator.for_flight(ds, EstimatorConfig())
+    ref.add_velocity(ds.velocity)
+    assert est.predictor.rows_lo.tobytes() == ref.predictor.rows_lo.tobytes()
+    assert est.predictor.rows_hi.tobytes() == ref.predictor.rows_hi.tobytes()
+    assert est.sensors.attitude.rows.tobytes() == np.asarray(ds.attitude, float).tobytes()
+
+
+def test_flight_feed_refuses_unordered_rows_as_a_live_estimator_does():
+    """A table whose times do not increase is handed over row by row with the checks."""
+    ds = simulate("paper", seed=1, duration=2.0)
+    ds.attitude[20, 0] = ds.attitude[19, 0]
+    est = Estimator.for_flight(ds, EstimatorConfig())
+    with pytest.raises(ValueError, match="attitude times must increase strictly"):
+        FlightFeed(ds, est).until(2.0)

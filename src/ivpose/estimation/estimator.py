@@ -51,7 +51,7 @@ from enum import Enum
 import numpy as np
 
 from ivpose.estimation.frame import FRAME_REL_TOL, solve_frame_data
-from ivpose.estimation.prediction import Predictor
+from ivpose.estimation.prediction import Predictor, _row_boxes
 from ivpose.estimation.relaxed import (
     RELAXED_EPS_FACTOR,
     GuardResult,
@@ -629,6 +629,24 @@ class FlightFeed:
             name: (t.tolist() if t.size < 2 or bool((t[1:] > t[:-1]).all()) else None)
             for name, t in ((n, np.asarray(tab[:, 0], float)) for n, tab in self.tables.items())
         }
+        # a table checked once (increasing times; finite velocities) is handed over without
+        # the per-arrival checks, the velocity boxes computed once for the whole table
+        # (row by row, the same boxes); otherwise the checked path raises as it would live
+        vel = self.tables["velocity"]
+        self.checked = {
+            "velocity": self.times["velocity"] is not None and vel.ndim == 2 and vel.shape[1] == 7
+            and bool(np.isfinite(vel).all()),
+            "attitude": self.times["attitude"] is not None and flight.attitude.shape[1] == 3,
+            "altitude": self.times["altitude"] is not None and flight.altitude.shape[1] == 2,
+        }  # fmt: skip
+        self.velocity_boxes: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _velocity_boxes(self, predictor: Predictor) -> tuple[np.ndarray, np.ndarray]:
+        """Input boxes of every velocity row with the predictor's bounds (computed once)."""
+        if self.velocity_boxes is None:
+            vb, wb = predictor.velocity_bound, predictor.rate_bound
+            self.velocity_boxes = _velocity_boxes(self.tables["velocity"], vb, wb)
+        return self.velocity_boxes
 
     def until(self, t: float) -> None:
         est = self.est
@@ -645,10 +663,26 @@ class FlightFeed:
                     stop += 1
             if stop > start:
                 if name == "velocity":
-                    est.add_velocity(table[start:stop])
+                    if est.predictor is None or not self.checked["velocity"]:
+                        est.add_velocity(table[start:stop])
+                    else:
+                        lo, hi = self._velocity_boxes(est.predictor)
+                        est.predictor._extend_boxes(
+                            table[start:stop, 0], lo[start:stop], hi[start:stop]
+                        )
+                elif self.checked[name]:
+                    getattr(est.sensors, name)._extend_sorted(table[start:stop])
                 else:
                     est.sensors.extend(name, table[start:stop])
                 self.next[name] = stop
+
+
+@round_to_nearest
+def _velocity_boxes(velocity: np.ndarray, velocity_bound: float, rate_bound: float):
+    """The predictor's input boxes of every velocity row (as :meth:`Predictor.extend`)."""
+    return _row_boxes(
+        np.ascontiguousarray(velocity[:, 1:]), float(velocity_bound), float(rate_bound)
+    )
 
 
 def check_run_size(flight: Dataset, config: EstimatorConfig) -> None:

@@ -605,6 +605,20 @@ class Predictor:
         lo, hi = _row_boxes(np.ascontiguousarray(vel[:, 1:]), self.velocity_bound, self.rate_bound)
         self._rows.append(vel[:, 0], lo, hi)
 
+    def _extend_boxes(self, times: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Append rows whose input boxes are already computed (:class:`FlightFeed`).
+
+        ``times`` must increase strictly and ``lo, hi`` be ``_row_boxes`` of
+        the rows with this predictor's bounds (the caller checked the whole
+        table once); only the join with the rows kept is checked here.
+        """
+        if not times[0] > self.times[-1]:
+            raise ValueError(
+                f"velocity times must be strictly increasing (row at t={times[0]!r} after "
+                f"t={self.times[-1]!r})"
+            )
+        self._rows.append(times, lo, hi)
+
     @property
     def times(self) -> np.ndarray:
         """Times of the rows kept (a view, valid until the next :meth:`extend`)."""

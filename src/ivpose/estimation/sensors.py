@@ -59,6 +59,12 @@ class RowBuffer:
             raise ValueError(f"{self.name} times must increase strictly (row at t={rows[0, 0]!r})")
         self._store.append(rows)
 
+    def _extend_sorted(self, rows: np.ndarray) -> None:
+        """Append rows ``(m, w)`` whose times the caller checked to increase strictly."""
+        if len(self._store) and not rows[0, 0] > self.rows[-1, 0]:
+            raise ValueError(f"{self.name} times must increase strictly (row at t={rows[0, 0]!r})")
+        self._store.append(rows)
+
     def latest(self, t: float) -> int | None:
         """Index of the spec's row for time ``t``, ``None`` when none is recent enough."""
         return latest_row(self.rows[:, 0], t)
