@@ -330,3 +330,60 @@ def test_rows_before_the_first_velocity_row_are_unknown(template: Dataset) -> No
     ds.altitude[0, 0] = 0.015
     lo, hi = _prior(ds, 0)
     assert lo[2] == -np.inf and hi[2] == np.inf
+
+
+def test_row_store_keeps_the_live_rows_in_order_with_bounded_memory():
+    """Appends at the end and drops at the front give the rows a list would, in little memory."""
+    from ivpose.estimation.rowstore import MIN_CAPACITY, RowStore
+
+    rng = np.random.default_rng(0)
+    store, ref, t, most = RowStore((), (2,)), [], 0.0, 0
+    for _ in range(2000):
+        m = int(rng.integers(0, 5))
+        times = t + np.arange(1, m + 1, dtype=float)
+        vals = rng.normal(size=(m, 2))
+        t += m
+        store.append(times, vals)
+        ref.extend(zip(times.tolist(), vals.tolist(), strict=True))
+        most = max(most, len(ref))
+        k = int(rng.integers(0, 4))
+        store.drop_front(k)
+        del ref[:k]
+        assert len(store) == len(ref)
+        assert store.view(0).tolist() == [r[0] for r in ref]
+        assert store.view(1).tolist() == [r[1] for r in ref]
+        assert store.view(0).flags.c_contiguous and store.view(1).flags.c_contiguous
+        assert store._data[0].shape[0] <= max(MIN_CAPACITY, 2 * most)
+
+
+def test_flight_feed_gives_the_rows_up_to_each_time_in_any_order_of_calls():
+    """``until(t)`` hands over exactly the rows with time <= t not given yet (searchsorted rule)."""
+    ds = simulate("paper", seed=1, duration=3.0)
+    est = Estimator.for_flight(ds, EstimatorConfig())
+    feed = FlightFeed(ds, est)
+    given = {"velocity": 0, "attitude": 0, "altitude": 0}
+    ts = [0.2, 0.2, 0.5, float(ds.attitude[10, 0]), 0.3, 1.0, float(ds.velocity[150, 0]), 2.0]
+    for t in [*ts, float("nan")]:
+        feed.until(t)
+        for name in given:
+            table = getattr(ds, name)
+            given[name] = max(given[name], int(np.searchsorted(table[:, 0], t, side="right")))
+        assert len(est.predictor.times) == given["velocity"]
+        assert len(est.sensors.attitude.rows) == given["attitude"]
+        assert len(est.sensors.altitude.rows) == given["altitude"]
+    assert given["velocity"] == len(ds.velocity)  # NaN: every row, as searchsorted puts NaN last
+    # the rows' input boxes, computed once for the table, are those of the checked path
+    ref = Estimator.for_flight(ds, EstimatorConfig())
+    ref.add_velocity(ds.velocity)
+    assert est.predictor.rows_lo.tobytes() == ref.predictor.rows_lo.tobytes()
+    assert est.predictor.rows_hi.tobytes() == ref.predictor.rows_hi.tobytes()
+    assert est.sensors.attitude.rows.tobytes() == np.asarray(ds.attitude, float).tobytes()
+
+
+def test_flight_feed_refuses_unordered_rows_as_a_live_estimator_does():
+    """A table whose times do not increase is handed over row by row with the checks."""
+    ds = simulate("paper", seed=1, duration=2.0)
+    ds.attitude[20, 0] = ds.attitude[19, 0]
+    est = Estimator.for_flight(ds, EstimatorConfig())
+    with pytest.raises(ValueError, match="attitude times must increase strictly"):
+        FlightFeed(ds, est).until(2.0)
