@@ -21,19 +21,28 @@ import numpy as np
 
 from ivpose.estimation.frame import prior_box, solve_frame
 from ivpose.evaluation.tightness import FrameProblem, hull_ratio, lost, sample_feasible
-from ivpose.sets.paving import DEFAULT_EPS, DEFAULT_EPS_REL, DEFAULT_SHAVE
+from ivpose.sets.paving import (
+    DEFAULT_CENTRED,
+    DEFAULT_EPS,
+    DEFAULT_EPS_REL,
+    DEFAULT_LP,
+    DEFAULT_SHAVE,
+)
 from ivpose.sim.simulate import simulate
 
 
 @dataclass(frozen=True)
 class PavingSetting:
-    """One paver setting: ε in x, y (m), yaw (deg), roll/pitch (mrad), relative ε, shaves."""
+    """One paver setting: ε in x, y (m), yaw (deg), relative ε, shaves, roll/pitch ε (mrad),
+    centred form of the contractor (0 off, 1 after HC4, 2 instead), LP on the extreme boxes."""
 
     eps_xy: float = float(DEFAULT_EPS[0])
     eps_yaw_deg: float = float(np.rad2deg(DEFAULT_EPS[5]))
     eps_rel: float = DEFAULT_EPS_REL
     shave: int = DEFAULT_SHAVE
     eps_att_mrad: float = float(1e3 * DEFAULT_EPS[3])
+    centred: int = DEFAULT_CENTRED
+    lp: bool = DEFAULT_LP
 
     @property
     def eps(self) -> np.ndarray:
@@ -52,6 +61,10 @@ class PavingSetting:
             text += f", rel {self.eps_rel:g}"
         if self.shave:
             text += f", shave {self.shave}"
+        if self.centred:
+            text += f", centred{'' if self.centred == 1 else ' only'}"
+        if self.lp:
+            text += ", LP"
         return text
 
 
@@ -90,7 +103,7 @@ def _solve(prob: FrameProblem, s: PavingSetting, bounds: Any):
     t0, c0 = time.perf_counter(), time.process_time()
     sp = solve_frame(
         prob.camera, prob.landmarks, prob.uv, prob.prior_lo, prob.prior_hi, bounds, s.eps,
-        eps_rel=s.eps_rel, shave=s.shave,
+        eps_rel=s.eps_rel, shave=s.shave, centred=s.centred, lp=s.lp,
     )  # fmt: skip
     return sp, time.perf_counter() - t0, time.process_time() - c0
 
@@ -209,7 +222,7 @@ def _codac_rows(frames, sampled, bounds, eps_xy, settings) -> dict:
             t0 = time.process_time()
             sp = solve_frame(
                 prob.camera, prob.landmarks, prob.uv, lo, hi, bounds, s.eps,
-                eps_rel=s.eps_rel, shave=s.shave,
+                eps_rel=s.eps_rel, shave=s.shave, centred=s.centred, lp=s.lp,
             )  # fmt: skip
             ours[s.label].append((time.process_time() - t0, hull_ratio(*sp.hull(), samples)))
     med = np.median(np.array(ratios), axis=0)

@@ -9,7 +9,14 @@ from ivpose.interval.rounding import decimal_box
 from ivpose.model.bounds import ErrorBounds
 from ivpose.model.camera import Camera
 from ivpose.sets.contractors import Contractor, CtcFrame, FrameData
-from ivpose.sets.paving import DEFAULT_EPS, DEFAULT_EPS_REL, DEFAULT_SHAVE, pave
+from ivpose.sets.paving import (
+    DEFAULT_CENTRED,
+    DEFAULT_EPS,
+    DEFAULT_EPS_REL,
+    DEFAULT_LP,
+    DEFAULT_SHAVE,
+    pave,
+)
 from ivpose.sets.subpaving import Subpaving
 
 #: Fixpoint threshold of the frame contractor (relative shrink per sweep).
@@ -52,6 +59,8 @@ def solve_frame(
     hull_relax: float = 1.0,
     eps_rel: float = DEFAULT_EPS_REL,
     shave: int = DEFAULT_SHAVE,
+    centred: int = DEFAULT_CENTRED,
+    lp: bool = DEFAULT_LP,
 ) -> Subpaving:
     """Outer subpaving of all poses consistent with one frame's detections.
 
@@ -100,7 +109,7 @@ def solve_frame(
     x = (prior_lo, prior_hi)
     return pave(
         x, ctc, eps, hull=mode == "hull", max_boxes=max_boxes, relax=hull_relax,
-        eps_rel=eps_rel, shave=shave,
+        eps_rel=eps_rel, shave=shave, centred=centred, lp=lp,
     )  # fmt: skip
 
 
@@ -114,6 +123,8 @@ def solve_frame_data(
     hull_relax: float = 1.0,
     eps_rel: float = DEFAULT_EPS_REL,
     shave: int = DEFAULT_SHAVE,
+    centred: int = DEFAULT_CENTRED,
+    lp: bool = DEFAULT_LP,
 ) -> Subpaving:
     """The hull-directed paving of one image's contractor (the estimator's call).
 
@@ -124,5 +135,5 @@ def solve_frame_data(
     eps = DEFAULT_EPS if eps is None else eps
     return pave(
         (prior_lo, prior_hi), ctc, eps, max_boxes=max_boxes, relax=hull_relax,
-        eps_rel=eps_rel, shave=shave,
+        eps_rel=eps_rel, shave=shave, centred=centred, lp=lp,
     )  # fmt: skip

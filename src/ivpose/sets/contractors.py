@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -51,6 +52,7 @@ from ivpose.interval.core import (
     is_empty,
     mul,
     mul_rev,
+    neg,
     scale,
     sin,
     sin_rev,
@@ -75,6 +77,11 @@ from ivpose.sets.undistortion import undistort_boxes
 INF = math.inf
 X, Y, Z, ROLL, PITCH, YAW = range(6)
 POSE_DIM = 6
+#: The centred form runs on boxes whose angles are all narrower than this (rad)
+#: and whose x, y are narrower than ``CENTRED_MAX_XY`` (m): beyond, its first-order
+#: remainder is too wide to contract (docs/solver.md, "Centred form").
+CENTRED_MAX_ANGLE = float(os.environ.get("IVP_CMAXA", "0.1"))
+CENTRED_MAX_XY = 1.0
 
 
 # ---------------------------------------------------------------------------
@@ -682,6 +689,217 @@ def bearing_detection(lo, hi, P, ray, t_rc, scratch):
 
 
 # ---------------------------------------------------------------------------
+# Centred (mean-value) form of one detection: linear in t, first order in the angles
+# ---------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _rotate_axis(axis, deriv, cl, ch, sl, sh, v, out):
+    """``out = A v`` for intervals: ``A`` the rotation about ``axis`` or its derivative.
+
+    ``[cl, ch]``, ``[sl, sh]`` enclose the cosine and sine of the angle;
+    ``v, out`` (3, 2) interval vectors (``out`` must not alias ``v``). With
+    ``(i, j)`` the other two axes in cyclic order, the rotation maps
+    ``v_i -> c v_i - s v_j``, ``v_j -> s v_i + c v_j`` and keeps ``v_axis``;
+    its derivative maps ``v_i -> -s v_i - c v_j``, ``v_j -> c v_i - s v_j``
+    and ``v_axis -> 0``.
+    """
+    i = (axis + 1) % 3
+    j = (axis + 2) % 3
+    cil, cih = mul(cl, ch, v[i, 0], v[i, 1])
+    cjl, cjh = mul(cl, ch, v[j, 0], v[j, 1])
+    sil, sih = mul(sl, sh, v[i, 0], v[i, 1])
+    sjl, sjh = mul(sl, sh, v[j, 0], v[j, 1])
+    if deriv:
+        out[axis, 0], out[axis, 1] = 0.0, 0.0
+        tl, th = add(sil, sih, cjl, cjh)
+        out[i, 0], out[i, 1] = neg(tl, th)
+        out[j, 0], out[j, 1] = sub(cil, cih, sjl, sjh)
+    else:
+        out[axis, 0], out[axis, 1] = v[axis, 0], v[axis, 1]
+        out[i, 0], out[i, 1] = sub(cil, cih, sjl, sjh)
+        out[j, 0], out[j, 1] = add(sil, sih, cjl, cjh)
+
+
+@njit(cache=True, error_model="numpy")
+def new_centred_scratch():
+    """Work arrays of :func:`centred_setup` and :func:`centred_detection`.
+
+    ``om`` (3,): expansion angles; ``dl`` (3, 2): ``angle - om`` over the box;
+    ``U`` (3, 3, 2): ``R(om) m_j`` for the rows ``m_j`` of ``M``; ``dU``
+    (3, 3, 3, 2): ``∂R/∂angle_i m_j`` over the box; ``C`` (3, 2):
+    ``m_j · t_rc``; ``trig`` (12, 2): cos, sin of the angles at ``om``
+    (rows 0-5) and over the box (rows 6-11); ``tmp`` (3, 3, 2) work space;
+    ``g`` (3, 3, 2): ``dU_ij · (P - t)`` of the current detection; ``work``
+    (5, 6): the terms of one side.
+    """
+    om = np.empty(3)
+    dl = np.empty((3, 2))
+    U = np.empty((3, 3, 2))
+    dU = np.empty((3, 3, 3, 2))
+    C = np.empty((3, 2))
+    trig = np.empty((12, 2))
+    tmp = np.empty((3, 3, 2))
+    g = np.empty((3, 3, 2))
+    work = np.empty((5, 6))
+    return om, dl, U, dU, C, trig, tmp, g, work
+
+
+@njit(cache=True, error_model="numpy")
+def centred_setup(lo, hi, M, t_rc, cs):
+    """Prepare the centred form over the box ``lo, hi`` (6,); False if it cannot be used.
+
+    The angles are expanded around the box's midpoint ``om``: ``U_j = R(om)
+    m_j`` (interval trigonometry of the point angles) and ``dU_ij =
+    ∂R/∂angle_i m_j`` over the whole angle box, with ``R = Rz(yaw) Ry(pitch)
+    Rx(roll)`` and ``m_j`` the rows of ``M``. Needs a finite box.
+    """
+    om, dl, U, dU, C, trig, tmp, _, _ = cs
+    for k in range(6):
+        if not (math.isfinite(lo[k]) and math.isfinite(hi[k])):
+            return False
+    for a in range(3):
+        al, ah = lo[3 + a], hi[3 + a]
+        m = min(max(0.5 * (al + ah), al), ah)
+        om[a] = m
+        dl[a, 0], dl[a, 1] = sub(al, ah, m, m)
+        trig[2 * a, 0], trig[2 * a, 1] = cos(m, m)
+        trig[2 * a + 1, 0], trig[2 * a + 1, 1] = sin(m, m)
+        trig[6 + 2 * a, 0], trig[6 + 2 * a, 1] = cos(al, ah)
+        trig[7 + 2 * a, 0], trig[7 + 2 * a, 1] = sin(al, ah)
+    v, w1, w2 = tmp[0], tmp[1], tmp[2]
+    for j in range(3):
+        tl, th = 0.0, 0.0
+        for c in range(3):
+            v[c, 0], v[c, 1] = M[j, c], M[j, c]
+            pl, ph = scale(t_rc[c], M[j, c], M[j, c])
+            tl, th = add(tl, th, pl, ph)
+        C[j, 0], C[j, 1] = tl, th
+        # angle a rotates about axis a (roll: x, pitch: y, yaw: z); R = Rz Ry Rx
+        _rotate_axis(0, False, trig[0, 0], trig[0, 1], trig[1, 0], trig[1, 1], v, w1)
+        _rotate_axis(1, False, trig[2, 0], trig[2, 1], trig[3, 0], trig[3, 1], w1, w2)
+        _rotate_axis(2, False, trig[4, 0], trig[4, 1], trig[5, 0], trig[5, 1], w2, U[j])
+        for i in range(3):  # ∂R/∂angle_i: differentiate the i-th factor, over the box
+            _rotate_axis(0, i == 0, trig[6, 0], trig[6, 1], trig[7, 0], trig[7, 1], v, w1)
+            _rotate_axis(1, i == 1, trig[8, 0], trig[8, 1], trig[9, 0], trig[9, 1], w1, w2)
+            _rotate_axis(2, i == 2, trig[10, 0], trig[10, 1], trig[11, 0], trig[11, 1], w2, dU[i, j])
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def centred_side(lo, hi, P, v0, v1, v2, cs):
+    """Contract ``lo, hi`` (6,) by ``v · p_c >= 0`` in its centred form; False if empty.
+
+    ``p_c = M (R^T (P - t) - t_rc)`` and ``v = (v0, v1, v2)`` exact:
+    ``v · p_c = F(t, angles) = u(angles) · (P - t) - v · C`` with ``u =
+    Σ_j v_j R m_j``. By the mean-value theorem in the angles (``F`` is linear
+    in ``t``), for every point of the box ``F ∈ Σ_k u_k(om) (P_k - t_k) -
+    v · C + Σ_i G_i (angle_i - om_i)``, ``G_i = Σ_j v_j dU_ij · (P - t)``
+    enclosing ``∂F/∂angle_i`` over the box (``cs[7]``, from
+    :func:`centred_detection`). HC4 on that sum: each term is at least
+    minus the upper bound of the others. Contracts x, y, z and the angles.
+    """
+    om, dl, U, _, C, _, _, g, work = cs
+    # terms 0-2: u_k (P_k - t_k); 3-5: G_i (angle_i - om_i)
+    tl, th, ul, uh, vv = work[0], work[1], work[2], work[3], work[4]
+    vv[0], vv[1], vv[2] = v0, v1, v2
+    ul[:] = 0.0
+    uh[:] = 0.0
+    cl, ch = 0.0, 0.0
+    for j in range(3):
+        vj = vv[j]
+        if vj == 0.0:
+            continue
+        pl, ph = scale(-vj, C[j, 0], C[j, 1])
+        cl, ch = add(cl, ch, pl, ph)
+        for k in range(3):
+            pl, ph = scale(vj, U[j, k, 0], U[j, k, 1])
+            ul[k], uh[k] = add(ul[k], uh[k], pl, ph)
+            pl, ph = scale(vj, g[k, j, 0], g[k, j, 1])
+            ul[3 + k], uh[3 + k] = add(ul[3 + k], uh[3 + k], pl, ph)
+    total = ch
+    for k in range(6):
+        if k < 3:
+            xl, xh = sub(P[k, 0], P[k, 1], lo[k], hi[k])
+        else:
+            xl, xh = dl[k - 3, 0], dl[k - 3, 1]
+        tl[k], th[k] = mul(ul[k], uh[k], xl, xh)
+        total = add_up(total, th[k])
+    if total < 0.0:
+        return False
+    if not math.isfinite(total):
+        return True
+    for k in range(6):
+        low = sub_down(th[k], total)  # -(upper bound of the other terms)
+        if not low > tl[k]:
+            continue
+        if k < 3:
+            xl, xh = sub(P[k, 0], P[k, 1], lo[k], hi[k])
+            xl, xh = mul_rev(ul[k], uh[k], low, th[k], xl, xh)
+            if is_empty(xl, xh):
+                return False
+            nl, nh = sub(P[k, 0], P[k, 1], xl, xh)
+            nl, nh = intersect(lo[k], hi[k], nl, nh)
+        else:
+            a = k - 3
+            xl, xh = mul_rev(ul[k], uh[k], low, th[k], dl[a, 0], dl[a, 1])
+            if is_empty(xl, xh):
+                return False
+            dl[a, 0], dl[a, 1] = xl, xh
+            nl, nh = add(om[a], om[a], xl, xh)
+            nl, nh = intersect(lo[k], hi[k], nl, nh)
+        if is_empty(nl, nh):
+            return False
+        lo[k], hi[k] = nl, nh
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def centred_gradients(lo, hi, P, cs):
+    """Refresh ``angle - om`` and ``g_ij = dU_ij · (P - t)`` for the box ``lo, hi`` and landmark ``P``.
+
+    ``g_ij`` encloses ``∂(m_j · R^T (P - t))/∂angle_i`` over the box (with
+    the ``dU`` of :func:`centred_setup`, which must have been called on a box
+    containing this one: its enclosures stay valid on sub-boxes).
+    """
+    om, dl, _, dU, _, _, _, g, _ = cs
+    for a in range(3):
+        dl[a, 0], dl[a, 1] = sub(lo[3 + a], hi[3 + a], om[a], om[a])
+    d0l, d0h = sub(P[0, 0], P[0, 1], lo[0], hi[0])
+    d1l, d1h = sub(P[1, 0], P[1, 1], lo[1], hi[1])
+    d2l, d2h = sub(P[2, 0], P[2, 1], lo[2], hi[2])
+    for i in range(3):
+        for j in range(3):
+            e = dU[i, j]
+            sl, sh = mul(e[0, 0], e[0, 1], d0l, d0h)
+            pl, ph = mul(e[1, 0], e[1, 1], d1l, d1h)
+            sl, sh = add(sl, sh, pl, ph)
+            pl, ph = mul(e[2, 0], e[2, 1], d2l, d2h)
+            g[i, j, 0], g[i, j, 1] = add(sl, sh, pl, ph)
+
+
+@njit(cache=True, error_model="numpy")
+def centred_detection(lo, hi, P, ab, cs):
+    """Contract ``lo, hi`` (6,) by one detection's image box in centred form; False if empty.
+
+    The four sides ``X - a_lo Z >= 0``, ``a_hi Z - X >= 0``, ``Y - b_lo Z >=
+    0``, ``b_hi Z - Y >= 0`` of ``X/Z ∈ [a]``, ``Y/Z ∈ [b]`` (``Z > 0``), each
+    by :func:`centred_side`. :func:`centred_setup` must have been called on
+    a box containing this one.
+    """
+    centred_gradients(lo, hi, P, cs)
+    if math.isfinite(ab[0]) and not centred_side(lo, hi, P, 1.0, 0.0, -ab[0], cs):
+        return False
+    if math.isfinite(ab[1]) and not centred_side(lo, hi, P, -1.0, 0.0, ab[1], cs):
+        return False
+    if math.isfinite(ab[2]) and not centred_side(lo, hi, P, 0.0, 1.0, -ab[2], cs):
+        return False
+    if math.isfinite(ab[3]) and not centred_side(lo, hi, P, 0.0, -1.0, ab[3], cs):
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------
 # Frame contractor: all detections of a frame, to a fixpoint, over a batch
 # ---------------------------------------------------------------------------
 
@@ -703,14 +921,17 @@ def _shrank(old_lo, old_hi, lo, hi, rel_tol):
 
 @njit(cache=True, error_model="numpy")
 def contract_frame_batch(
-    lo, hi, P, AB, RAY, M, t_rc, rel_tol, max_sweeps, use_bearing, contract_attitude
-):
+    lo, hi, P, AB, RAY, M, t_rc, rel_tol, max_sweeps, use_bearing, contract_attitude,
+    centred=1,
+):  # fmt: skip
     """Contract every row of ``lo, hi`` (n, 6) by all detections, to a fixpoint.
 
     Returns a boolean mask of non-empty rows. A sweep applies, for each
-    detection, the bearing contractor then HC4; sweeps repeat until no
-    coordinate of the box shrinks by more than ``rel_tol`` (relative) or
-    ``max_sweeps`` is reached.
+    detection, the bearing contractor then HC4, then (``centred``, on
+    bounded boxes whose angles are narrower than :data:`CENTRED_MAX_ANGLE`)
+    the centred form of every detection (:func:`centred_detection`); sweeps
+    repeat until no coordinate of the box shrinks by more than ``rel_tol``
+    (relative) or ``max_sweeps`` is reached.
     """
     n = lo.shape[0]
     k = P.shape[0]
@@ -718,10 +939,12 @@ def contract_frame_batch(
     old_lo = np.empty(6)
     old_hi = np.empty(6)
     scratch = new_scratch()
+    cs = new_centred_scratch()
     for i in range(n):
         bl = lo[i]
         bh = hi[i]
         alive = True
+        use_c = False
         for sweep in range(max_sweeps):
             old_lo[:] = bl
             old_hi[:] = bh
@@ -731,17 +954,40 @@ def contract_frame_batch(
             # less time from predicted priors)
             wide = bh[0] - bl[0] > 1.0 or bh[1] - bl[1] > 1.0
             bearing = use_bearing and ((sweep == 0 and wide) or math.isinf(bh[0] - bl[0]))
+            # the centred form is set up once per box: its derivative enclosures
+            # stay valid on the sub-boxes that the sweeps contract it to
+            if centred > 0 and not use_c and _centred_applies(bl, bh):
+                use_c = centred_setup(bl, bh, M, t_rc, cs)
             for j in range(k):
                 if bearing and not bearing_detection(bl, bh, P[j], RAY[j], t_rc, scratch):
                     alive = False
                     break
+                if use_c and centred == 2:
+                    if not centred_detection(bl, bh, P[j], AB[j], cs):
+                        alive = False
+                        break
+                    continue
                 if not hc4_detection(bl, bh, P[j], AB[j], M, t_rc, contract_attitude, scratch):
                     alive = False
                     break
+            if alive and use_c and centred == 1:
+                for j in range(k):
+                    if not centred_detection(bl, bh, P[j], AB[j], cs):
+                        alive = False
+                        break
             if not alive or not _shrank(old_lo, old_hi, bl, bh, rel_tol):
                 break
         keep[i] = alive
     return keep
+
+
+@njit(cache=True, error_model="numpy")
+def _centred_applies(lo, hi):
+    """Whether the centred form is worth its cost on this box (bounded, narrow angles)."""
+    for a in range(3, 6):
+        if not hi[a] - lo[a] <= CENTRED_MAX_ANGLE:
+            return False
+    return hi[0] - lo[0] <= CENTRED_MAX_XY and hi[1] - lo[1] <= CENTRED_MAX_XY
 
 
 # ---------------------------------------------------------------------------

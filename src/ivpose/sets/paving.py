@@ -24,6 +24,7 @@ from numba import njit
 
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.sets.contractors import Contractor, CtcBox, CtcIntersection, contract_frame_batch
+from ivpose.sets.linear import lp_contract, new_lp_scratch
 from ivpose.sets.relaxed import contract_qrelaxed_batch
 from ivpose.sets.subpaving import Subpaving
 
@@ -36,6 +37,10 @@ SHAVE_FRAC = 0.25
 #: Hull paver defaults (docs/solver.md, "Hull tightness"): relative precision, shaves per face.
 DEFAULT_EPS_REL = 0.0
 DEFAULT_SHAVE = 0
+#: Frame contractor's centred form (0 off, 1 after HC4, 2 instead of HC4 where it applies)
+#: and LP contraction of the final extreme boxes (docs/solver.md, "Hull tightness").
+DEFAULT_CENTRED = 1
+DEFAULT_LP = True
 
 
 def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray:
@@ -174,12 +179,15 @@ def _split_dims(lo, hi, eps):
 
 
 @njit(cache=True, error_model="numpy")
-def _contract_row(lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner):
+def _contract_row(
+    lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner, centred
+):
     """Contract box ``j`` in place with the frame contractor (``q = 0``) or its q-relaxation."""
     if q == 0:
         keep = contract_frame_batch(
-            lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude
-        )
+            lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude,
+            centred,
+        )  # fmt: skip
     else:
         keep = contract_qrelaxed_batch(
             lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, q, rel_tol, inner, sweeps,
@@ -206,9 +214,11 @@ def _hull_paver_kernel(
     relax,
     q,
     inner_sweeps,
+    centred,
     eps_rel,
     shave,
     shave_frac,
+    lp,
 ):
     """Refine, one box at a time, the box that is extreme in some hull direction.
 
@@ -238,7 +248,7 @@ def _hull_paver_kernel(
     lo[0] = prior_lo
     hi[0] = prior_hi
     keep = _contract_row(
-        lo, hi, 0, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner_sweeps
+        lo, hi, 0, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner_sweeps, centred
     )
     n_ctc = 1
     if not keep:
@@ -250,6 +260,19 @@ def _hull_paver_kernel(
     # shaves done per box and direction (only final boxes are shaved, never bisected)
     shaved = np.zeros((cap, 2 * dim), dtype=np.int64)
     eps_now = eps.copy()
+    # LP contraction of final extreme boxes (once per box, in the bisected coordinates)
+    lp_done = np.zeros(cap, dtype=np.bool_)
+    n_bis = 0
+    for c in range(dim):
+        if not math.isinf(eps[c]):
+            n_bis += 1
+    lp_dims = np.empty(n_bis, dtype=np.int64)
+    n_bis = 0
+    for c in range(dim):
+        if not math.isinf(eps[c]):
+            lp_dims[n_bis] = c
+            n_bis += 1
+    lps = new_lp_scratch(P.shape[0])
     while True:
         progressed = False
         if eps_rel > 0.0:
@@ -272,6 +295,21 @@ def _hull_paver_kernel(
                 j = _extreme_box(lo, hi, final, n, k, side, eps_now)
                 if j < 0:
                     continue
+                if final[j] and lp and not lp_done[j] and q == 0:
+                    lp_done[j] = True
+                    n_ctc += 1
+                    progressed = True
+                    if not lp_contract(lo[j], hi[j], P, AB, M, t_rc, lp_dims, lps):
+                        n -= 1
+                        if j != n:
+                            lo[j] = lo[n]
+                            hi[j] = hi[n]
+                            final[j] = final[n]
+                            shaved[j] = shaved[n]
+                            lp_done[j] = lp_done[n]
+                        if n == 0:
+                            return lo[:0], hi[:0], n_ctc, False
+                    continue
                 if final[j]:
                     d = 2 * k + side
                     if shaved[j, d] >= shave or n + 1 >= cap:
@@ -290,7 +328,7 @@ def _hull_paver_kernel(
                         lo[n, k] = cut
                     ok = _contract_row(
                         lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                        inner_sweeps,
+                        inner_sweeps, centred,
                     )  # fmt: skip
                     n_ctc += 1
                     if not ok:  # no feasible point in the slice: the face moves to the cut
@@ -325,15 +363,17 @@ def _hull_paver_kernel(
                 lo[n, s] = mid
                 ok = _contract_row(
                     lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                    inner_sweeps,
+                    inner_sweeps, centred,
                 )  # fmt: skip
                 ok2 = _contract_row(
                     lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                    inner_sweeps,
+                    inner_sweeps, centred,
                 )  # fmt: skip
                 n_ctc += 2
                 final[n] = ok2 and _split_dim(lo[n], hi[n], eps_now) < 0
                 shaved[n] = 0
+                lp_done[n] = False
+                lp_done[j] = False
                 if ok2:
                     n += 1
                 if ok:
@@ -346,6 +386,7 @@ def _hull_paver_kernel(
                         hi[j] = hi[n]
                         final[j] = final[n]
                         shaved[j] = shaved[n]
+                        lp_done[j] = lp_done[n]
                     if n == 0:
                         return lo[:0], hi[:0], n_ctc, False
                 progressed = True
@@ -365,6 +406,8 @@ def hull_paving(
     eps_rel: float = 0.0,
     shave: int = 0,
     shave_frac: float = SHAVE_FRAC,
+    centred: int = DEFAULT_CENTRED,
+    lp: bool = DEFAULT_LP,
 ) -> Subpaving:
     """Outer subpaving refined only where it decides the hull (compiled fast path).
 
@@ -405,9 +448,11 @@ def hull_paving(
         *args[:9],
         float(relax),
         *args[9:],
+        int(centred),
         float(eps_rel),
         int(shave),
         float(shave_frac),
+        bool(lp),
     )
     return Subpaving(lo, hi, n_contractions=int(n_ctc), truncated=bool(truncated))
 
@@ -423,6 +468,8 @@ def pave(
     relax: float = 1.0,
     eps_rel: float = 0.0,
     shave: int = 0,
+    centred: int = DEFAULT_CENTRED,
+    lp: bool = DEFAULT_LP,
 ) -> Subpaving:
     """Outer subpaving of the set of ``ctc`` inside the box ``x = (lo, hi)``.
 
@@ -466,5 +513,8 @@ def pave(
         return Subpaving(lo.reshape(1, -1), hi.reshape(1, -1))
     core = rest[0] if len(rest) == 1 else CtcIntersection(rest)
     if hull and hasattr(core, "hull_kernel_args"):
-        return hull_paving(core, lo, hi, eps, max_boxes, relax=relax, eps_rel=eps_rel, shave=shave)
+        return hull_paving(
+            core, lo, hi, eps, max_boxes, relax=relax, eps_rel=eps_rel, shave=shave,
+            centred=centred, lp=lp,
+        )  # fmt: skip
     return outer_sivia(core, lo, hi, eps, max_boxes)
