@@ -398,7 +398,7 @@ def test_hull_paving_hull_equals_outer_sivia_hull() -> None:
     for i in range(16):
         fr = random_frame(rng)
         lo, hi = (fr.prior_lo, fr.prior_hi) if i % 2 else small_prior(rng, fr)
-        h = fr.solve(lo, hi, "hull", shave=0)  # the plain hull paver (no shaving)
+        h = fr.solve(lo, hi, "hull", shave=0, lp=False)  # the plain hull paver
         f = fr.solve(lo, hi, "full")
         assert h.n_contractions < f.n_contractions
         (a, b), (a2, b2) = h.hull(), f.hull()

@@ -68,17 +68,16 @@ class PavingSetting:
         return text
 
 
-#: The settings compared (the first is the previous default).
+#: The settings compared (the first is the previous default, the last the current one).
 SETTINGS = (
-    PavingSetting(0.02, 0.5, 0.0, 0),
-    PavingSetting(0.01, 0.25, 0.0, 0),
-    PavingSetting(0.005, 0.125, 0.0, 0),
-    PavingSetting(0.02, 0.5, 0.0, 2),
-    PavingSetting(0.02, 0.5, 0.0, 4),
-    PavingSetting(0.01, 0.25, 0.0, 4),
-    PavingSetting(0.02, 0.5, 0.05, 0),
-    PavingSetting(0.02, 0.5, 0.05, 4),
-    PavingSetting(0.02, 0.5, 0.03, 4),
+    PavingSetting(0.02, 0.5, 0.0, 0, centred=0, lp=False),
+    PavingSetting(0.01, 0.25, 0.0, 4, centred=0, lp=False),
+    PavingSetting(0.02, 0.5, 0.0, 0, centred=1, lp=False),
+    PavingSetting(0.02, 0.5, 0.0, 0, centred=0, lp=True),
+    PavingSetting(0.04, 1.0, 0.0, 0, centred=0, lp=True),
+    PavingSetting(0.08, 1.0, 0.0, 0, centred=0, lp=True),
+    PavingSetting(0.06, 1.0, 0.0, 0, centred=1, lp=True),
+    PavingSetting(0.06, 1.0, 0.0, 0, centred=0, lp=True),
 )
 
 
@@ -205,7 +204,7 @@ def _codac_rows(frames, sampled, bounds, eps_xy, settings) -> dict:
 
     eps = DEFAULT_EPS.copy()
     eps[0] = eps[1] = eps_xy
-    eps[5] = DEFAULT_EPS[5] * eps_xy / DEFAULT_EPS[0]
+    eps[5] = np.deg2rad(0.25) * eps_xy / 0.01  # codac's yaw ε: 0.25° per cm of x, y
     ratios, times, ours = [], [], {s.label: [] for s in settings}
     for prob, truth in frames:
         lo, hi = prob.prior_lo.copy(), prob.prior_hi.copy()

@@ -782,7 +782,9 @@ def centred_setup(lo, hi, M, t_rc, cs):
         for i in range(3):  # ∂R/∂angle_i: differentiate the i-th factor, over the box
             _rotate_axis(0, i == 0, trig[6, 0], trig[6, 1], trig[7, 0], trig[7, 1], v, w1)
             _rotate_axis(1, i == 1, trig[8, 0], trig[8, 1], trig[9, 0], trig[9, 1], w1, w2)
-            _rotate_axis(2, i == 2, trig[10, 0], trig[10, 1], trig[11, 0], trig[11, 1], w2, dU[i, j])
+            _rotate_axis(
+                2, i == 2, trig[10, 0], trig[10, 1], trig[11, 0], trig[11, 1], w2, dU[i, j]
+            )
     return True
 
 
@@ -856,7 +858,7 @@ def centred_side(lo, hi, P, v0, v1, v2, cs):
 
 @njit(cache=True, error_model="numpy")
 def centred_gradients(lo, hi, P, cs):
-    """Refresh ``angle - om`` and ``g_ij = dU_ij · (P - t)`` for the box ``lo, hi`` and landmark ``P``.
+    """Refresh ``angle - om`` and ``g_ij = dU_ij · (P - t)`` for the box and the landmark ``P``.
 
     ``g_ij`` encloses ``∂(m_j · R^T (P - t))/∂angle_i`` over the box (with
     the ``dU`` of :func:`centred_setup`, which must have been called on a box

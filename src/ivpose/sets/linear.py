@@ -290,9 +290,10 @@ def lp_contract(lo, hi, P, AB, M, t_rc, dims, lps):
 
     Returns False only when the box is proved empty: a lower bound above an
     upper bound, or phase 1's multipliers ``y`` with ``0 >= min_box(-Σ y_r
-    A_r · w) + Σ y_r beta_r > 0`` (a rigorous Farkas certificate). Each bound is ``m_k ± lp_lower_bound`` with the
-    multipliers of the float simplex (one phase 1, then one warm-started
-    phase 2 per bound); the box is left unchanged where the simplex fails.
+    A_r · w) + Σ y_r beta_r > 0`` (a rigorous Farkas certificate). Each
+    bound is ``m_k ± lp_lower_bound`` with the multipliers of the float
+    simplex (one phase 1, then one warm-started phase 2 per bound); the box
+    is left unchanged where the simplex fails.
     """
     A, beta, y, T, basis, cs = lps
     n = relaxation_rows(lo, hi, P, AB, M, t_rc, cs, A, beta)

@@ -28,8 +28,10 @@ from ivpose.sets.linear import lp_contract, new_lp_scratch
 from ivpose.sets.relaxed import contract_qrelaxed_batch
 from ivpose.sets.subpaving import Subpaving
 
-#: Default precision: 2 cm in x, y; z, roll, pitch not bisected; 0.5° in yaw.
-DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
+#: Default precision: 6 cm in x, y; z, roll, pitch not bisected; 1° in yaw. The hull paver's
+#: LP contraction of the final extreme boxes makes the hull tighter than 2 cm, 0.5° without
+#: it, at less cost (docs/solver.md, "Hull tightness").
+DEFAULT_EPS = np.array([0.06, 0.06, np.inf, np.inf, np.inf, np.deg2rad(1.0)])
 YAW = 5
 UNBOUNDED_YAW_SPLIT = np.pi / 2
 #: Width fraction of the slice that the hull paver's shaving tests on a face.
@@ -39,7 +41,7 @@ DEFAULT_EPS_REL = 0.0
 DEFAULT_SHAVE = 0
 #: Frame contractor's centred form (0 off, 1 after HC4, 2 instead of HC4 where it applies)
 #: and LP contraction of the final extreme boxes (docs/solver.md, "Hull tightness").
-DEFAULT_CENTRED = 1
+DEFAULT_CENTRED = 0
 DEFAULT_LP = True
 
 
