@@ -23,6 +23,7 @@ from ivpose.evaluation.score import contains, score
 from ivpose.model.angles import angle_contained, wrap_angle
 from ivpose.model.angles import recentre_box as recentre_angles
 from ivpose.model.measurements import Detections
+from ivpose.sets.paving import DEFAULT_EPS
 from ivpose.sim.simulate import simulate
 
 
@@ -116,7 +117,8 @@ def test_paper_bursts_are_flagged_and_recovered():
         z, roll, pitch = ds.sensor_prior(i)
         lo, hi = prior_box(z, roll, pitch, ds.bounds.altitude, ds.bounds.attitude)
         pts = ds.landmarks[[lm_index[int(k)] for k in ids]]
-        alone = solve_frame(ds.camera, pts, uv, lo, hi, ds.bounds)
+        # at the estimator's paving settings (ε 2 cm, 0.5°, no LP), not solve_frame's
+        alone = solve_frame(ds.camera, pts, uv, lo, hi, ds.bounds, DEFAULT_EPS, lp=False)
         if alone.is_empty:
             # inconsistent even from the prior: the estimator must flag it
             assert image[fault["frame"]].status == "fault", fault

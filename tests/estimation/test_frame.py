@@ -398,7 +398,7 @@ def test_hull_paving_hull_equals_outer_sivia_hull() -> None:
     for i in range(16):
         fr = random_frame(rng)
         lo, hi = (fr.prior_lo, fr.prior_hi) if i % 2 else small_prior(rng, fr)
-        h = fr.solve(lo, hi, "hull", shave=0, lp=False)  # the plain hull paver
+        h = fr.solve(lo, hi, "hull", shave=0, lp=False, eps=DEFAULT_EPS)  # plain hull paver
         f = fr.solve(lo, hi, "full")
         assert h.n_contractions < f.n_contractions
         (a, b), (a2, b2) = h.hull(), f.hull()
@@ -533,3 +533,29 @@ def test_horizontal_lines_of_sight_are_informative() -> None:
     fr = _horizontal_frame()
     lo, hi = fr.solve().hull()
     assert np.all(np.isfinite(hi[:2] - lo[:2]))
+
+
+def test_default_hull_is_within_ten_percent_of_the_sampled_feasible_set() -> None:
+    """Issue 13's target: image-only hull / sampled feasible hull <= 1.10 in x, y, yaw.
+
+    Four image-only frames of ``paper-clean`` (the tightness bench's); the
+    sampled hull is inside the true one, so the ratio bounds the
+    overestimation from above. No sampled pose may be outside the paving.
+    The feasible poses are sampled around the hull of the previous default
+    (ε 2 cm, 0.5°, HC4 only, which gave 1.22 / 1.17 / 1.19), as in the bench.
+    """
+    from ivpose.bench.tightness import clean_frames
+    from ivpose.evaluation.tightness import hull_ratio, lost, sample_feasible
+
+    ratios = []
+    for prob, truth in clean_frames(4, seed=5):
+        b = Bounds(pixel=prob.pixel, landmark=prob.landmark, altitude=0.0, attitude=0.0)
+        args = (prob.camera, prob.landmarks, prob.uv, prob.prior_lo, prob.prior_hi, b)
+        sp = solve_frame(*args)
+        assert contains_many(sp, truth[None])[0]
+        loose = solve_frame(*args, DEFAULT_EPS, lp=False)
+        samples = sample_feasible(prob, *loose.hull())
+        assert lost(sp.lo, sp.hi, samples) == 0
+        ratios.append(hull_ratio(*sp.hull(), samples))
+    median = np.median(np.array(ratios), axis=0)
+    assert np.all(median <= 1.10), f"median hull / sampled-hull ratios (x, y, yaw) {median}"

@@ -4,13 +4,19 @@ Two ivpose configurations are compared with codac's ``CtcInverse`` + ``pave``:
 
 * **like-for-like**: OuterSIVIA with the frame contractor contracting all six
   variables (``contract_attitude=True``), the CSP codac solves;
-* **default** :func:`ivpose.estimation.frame.solve_frame`, whose contractor leaves roll
-  and pitch to their prior (the IMU box).
+* **plain**: :func:`ivpose.estimation.frame.solve_frame` without the LP
+  contraction (``lp=False``: the estimator's paving), whose contractor leaves roll
+  and pitch to their prior (the IMU box);
+* **default**: ``solve_frame`` with its LP contraction of the extreme boxes,
+  which is meant to be tighter than HC4-based pavings: only held to be never
+  wider than codac's by more than the plain tolerance (one-sided), and sound
+  (codac's sampled feasible poses inside it).
 
 Tolerance, per frame and per bisected coordinate (x, y, yaw)::
 
     |w_ivpose - w_codac| <= 3 % of w_codac + 1.5 ε     (like-for-like)
-    |w_ivpose - w_codac| <= 3 % of w_codac + 3 ε       (default)
+    |w_ivpose - w_codac| <= 3 % of w_codac + 3 ε       (plain)
+     w_ivpose - w_codac  <= 3 % of w_codac + 3 ε       (default, LP)
 
 The hull of an outer subpaving is quantized by its boxes: each side lies
 somewhere within about one ε-wide box of the true extreme, depending on
@@ -22,7 +28,8 @@ contractors: over 80 frames the like-for-like difference stayed within
 is systematically wider in x (mean +2.7 %, up to +23 % = 2.5 ε on single
 frames over the same 80 frames), the price of not contracting roll and
 pitch. The mean relative difference over the frames is held to 3 %
-(like-for-like) and 6 % (default), which would reveal a systematic loss.
+(like-for-like) and 6 % (plain; default: at most +6 %), which would
+reveal a systematic loss.
 """
 
 from __future__ import annotations
@@ -149,7 +156,7 @@ def test_agreement_with_codac() -> None:
     rng = np.random.default_rng(1)  # sampling, kept apart so that the frames are fixed
     eps = DEFAULT_EPS
     k = list(COORDS)
-    rel = {"like": [], "default": []}
+    rel = {"like": [], "plain": [], "default": []}
     for i in range(10):
         fr = paper_frame(frames)
         lo, hi = local_prior(fr)
@@ -160,12 +167,20 @@ def test_agreement_with_codac() -> None:
         data = FrameData.build(fr.camera, fr.landmarks, fr.uv, fr.bounds.pixel, fr.bounds.landmark)
         like = outer_sivia(CtcFrame(data, contract_attitude=True), lo, hi, eps)
         ours = solve_frame(fr.camera, fr.landmarks, fr.uv, lo, hi, fr.bounds, eps)
+        plain = solve_frame(fr.camera, fr.landmarks, fr.uv, lo, hi, fr.bounds, eps, lp=False)
         assert theirs.contains(fr.pose) and ours.contains(fr.pose) and like.contains(fr.pose)
-        for name, sp, n_eps in (("like", like, EPS_TOL), ("default", ours, DEFAULT_EPS_TOL)):
+        assert plain.contains(fr.pose)
+        variants = (
+            ("like", like, EPS_TOL),
+            ("plain", plain, DEFAULT_EPS_TOL),
+            ("default", ours, DEFAULT_EPS_TOL),
+        )
+        for name, sp, n_eps in variants:
             o_lo, o_hi = sp.hull()
             w_o = (o_hi - o_lo)[k]
             tol = REL_TOL * w_c + n_eps * eps[k]
-            assert np.all(np.abs(w_o - w_c) <= tol), (
+            diff = w_o - w_c if name == "default" else np.abs(w_o - w_c)
+            assert np.all(diff <= tol), (
                 f"frame {i} ({name}): widths ivpose {w_o}, codac {w_c} (m, m, rad), tolerance {tol}"
             )
             rel[name].append(w_o / w_c - 1.0)
@@ -180,9 +195,15 @@ def test_agreement_with_codac() -> None:
         q = q[_in_prior(q, lo, hi) & _feasible(fr, q)]
         missing = q[~_contains(theirs, q)]
         assert missing.shape[0] == 0, f"frame {i}: feasible pose {missing[0]} missing from codac"
-    for name, limit in (("like", MEAN_REL_TOL_LIKE), ("default", MEAN_REL_TOL_DEFAULT)):
+    limits = (
+        ("like", MEAN_REL_TOL_LIKE),
+        ("plain", MEAN_REL_TOL_DEFAULT),
+        ("default", MEAN_REL_TOL_DEFAULT),
+    )
+    for name, limit in limits:
         mean = np.mean(rel[name], axis=0)
-        assert np.all(np.abs(mean) <= limit), f"{name}: mean relative width difference {mean}"
+        dev = mean if name == "default" else np.abs(mean)
+        assert np.all(dev <= limit), f"{name}: mean relative width difference {mean}"
 
 
 def test_frame_bench_smoke() -> None:

@@ -428,7 +428,10 @@ def test_no_isolation_and_identical_result_on_clean_frames() -> None:
     b = paper_bounds()
     for _ in range(6):
         fr = make_frame(rng, n=int(rng.integers(6, 11)), k=0)
-        strict = solve_frame(PAPER_CAMERA, fr.landmarks, fr.uv, fr.prior_lo, fr.prior_hi, b)
+        # the robust solver pave()s at the estimator's settings (ε 2 cm, 0.5°, no LP)
+        strict = solve_frame(
+            PAPER_CAMERA, fr.landmarks, fr.uv, fr.prior_lo, fr.prior_hi, b, DEFAULT_EPS, lp=False
+        )
         res = solve_frame_robust(
             PAPER_CAMERA, fr.landmarks, fr.uv, fr.prior_lo, fr.prior_hi, b, q_max=2
         )

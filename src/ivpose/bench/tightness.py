@@ -19,13 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.estimation.frame import FRAME_EPS, FRAME_LP, prior_box, solve_frame
 from ivpose.evaluation.tightness import FrameProblem, hull_ratio, lost, sample_feasible
 from ivpose.sets.paving import (
     DEFAULT_CENTRED,
     DEFAULT_EPS,
     DEFAULT_EPS_REL,
-    DEFAULT_LP,
     DEFAULT_SHAVE,
 )
 from ivpose.sim.simulate import simulate
@@ -36,13 +35,13 @@ class PavingSetting:
     """One paver setting: ε in x, y (m), yaw (deg), relative ε, shaves, roll/pitch ε (mrad),
     centred form of the contractor (0 off, 1 after HC4, 2 instead), LP on the extreme boxes."""
 
-    eps_xy: float = float(DEFAULT_EPS[0])
-    eps_yaw_deg: float = float(np.rad2deg(DEFAULT_EPS[5]))
+    eps_xy: float = float(FRAME_EPS[0])
+    eps_yaw_deg: float = float(np.rad2deg(FRAME_EPS[5]))
     eps_rel: float = DEFAULT_EPS_REL
     shave: int = DEFAULT_SHAVE
-    eps_att_mrad: float = float(1e3 * DEFAULT_EPS[3])
+    eps_att_mrad: float = float(1e3 * FRAME_EPS[3])
     centred: int = DEFAULT_CENTRED
-    lp: bool = DEFAULT_LP
+    lp: bool = FRAME_LP
 
     @property
     def eps(self) -> np.ndarray:
@@ -68,16 +67,18 @@ class PavingSetting:
         return text
 
 
-#: The settings compared (the first is the previous default, the last the current one).
+#: The settings compared (the first is the previous default, the last the current one:
+#: ``solve_frame``'s; the estimator keeps ε 2 cm, 0.5° without LP, the first row).
 SETTINGS = (
     PavingSetting(0.02, 0.5, 0.0, 0, centred=0, lp=False),
     PavingSetting(0.01, 0.25, 0.0, 4, centred=0, lp=False),
     PavingSetting(0.02, 0.5, 0.0, 0, centred=1, lp=False),
     PavingSetting(0.02, 0.5, 0.0, 0, centred=0, lp=True),
-    PavingSetting(0.04, 1.0, 0.0, 0, centred=0, lp=True),
-    PavingSetting(0.08, 1.0, 0.0, 0, centred=0, lp=True),
-    PavingSetting(0.06, 1.0, 0.0, 0, centred=1, lp=True),
     PavingSetting(0.06, 1.0, 0.0, 0, centred=0, lp=True),
+    PavingSetting(0.06, 1.0, 0.0, 0, centred=1, lp=True),
+    PavingSetting(0.10, 1.0, 0.0, 0, centred=0, lp=True),
+    PavingSetting(0.15, 1.0, 0.0, 0, centred=0, lp=True),
+    PavingSetting(0.10, 0.75, 0.0, 0, centred=0, lp=True),
 )
 
 

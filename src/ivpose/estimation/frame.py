@@ -21,6 +21,11 @@ from ivpose.sets.subpaving import Subpaving
 
 #: Fixpoint threshold of the frame contractor (relative shrink per sweep).
 FRAME_REL_TOL = 0.05
+#: Image-only solver defaults (``solve_frame``, ``mode="hull"``): ε 10 cm in x, y, 0.75° in
+#: yaw, with the LP contraction of the final extreme boxes; tighter than ε 2 cm, 0.5° without
+#: it (the estimator's ``DEFAULT_EPS``) at less CPU time (docs/solver.md, "Hull tightness").
+FRAME_EPS = np.array([0.10, 0.10, np.inf, np.inf, np.inf, np.deg2rad(0.75)])
+FRAME_LP = True
 
 
 @round_to_nearest
@@ -60,7 +65,7 @@ def solve_frame(
     eps_rel: float = DEFAULT_EPS_REL,
     shave: int = DEFAULT_SHAVE,
     centred: int = DEFAULT_CENTRED,
-    lp: bool = DEFAULT_LP,
+    lp: bool = FRAME_LP,
 ) -> Subpaving:
     """Outer subpaving of all poses consistent with one frame's detections.
 
@@ -75,7 +80,8 @@ def solve_frame(
         Initial pose domain (see :func:`prior_box`).
     bounds : ErrorBounds
     eps : ndarray (6,), optional
-        Paving precision per coordinate (m, m, m, rad, rad, rad).
+        Paving precision per coordinate (m, m, m, rad, rad, rad); default
+        :data:`FRAME_EPS` (``mode="hull"``) or ``DEFAULT_EPS`` (``"full"``).
     max_boxes : int
         Contraction budget of the paver (sound truncation beyond it).
     rel_tol : float
@@ -84,9 +90,10 @@ def solve_frame(
         With ``mode="hull"``: settle a hull direction once the extreme box is
         within ``hull_relax·ε`` across it (1 = exact OuterSIVIA hull; see
         :func:`~ivpose.sets.paving.hull_paving`).
-    eps_rel, shave : float, int
-        With ``mode="hull"``: relative precision and shaving of the extreme
-        boxes (:func:`~ivpose.sets.paving.hull_paving`).
+    eps_rel, shave, centred, lp : float, int, int, bool
+        With ``mode="hull"``: relative precision, shaving of the extreme
+        boxes, centred form in the contractor, LP contraction of the final
+        extreme boxes (:func:`~ivpose.sets.paving.hull_paving`).
     contract_attitude : bool
         Also contract roll and pitch with the image constraints (see
         :class:`~ivpose.sets.contractors.CtcFrame`).
@@ -105,7 +112,8 @@ def solve_frame(
     ctc = CtcFrame(data, rel_tol=rel_tol, contract_attitude=contract_attitude)
     if mode not in ("hull", "full"):
         raise ValueError(f"mode must be 'hull' or 'full', got {mode!r}")
-    eps = DEFAULT_EPS if eps is None else eps
+    if eps is None:
+        eps = FRAME_EPS if mode == "hull" else DEFAULT_EPS
     x = (prior_lo, prior_hi)
     return pave(
         x, ctc, eps, hull=mode == "hull", max_boxes=max_boxes, relax=hull_relax,

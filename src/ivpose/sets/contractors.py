@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -80,7 +79,7 @@ POSE_DIM = 6
 #: The centred form runs on boxes whose angles are all narrower than this (rad)
 #: and whose x, y are narrower than ``CENTRED_MAX_XY`` (m): beyond, its first-order
 #: remainder is too wide to contract (docs/solver.md, "Centred form").
-CENTRED_MAX_ANGLE = float(os.environ.get("IVP_CMAXA", "0.1"))
+CENTRED_MAX_ANGLE = 0.1
 CENTRED_MAX_XY = 1.0
 
 
@@ -924,16 +923,17 @@ def _shrank(old_lo, old_hi, lo, hi, rel_tol):
 @njit(cache=True, error_model="numpy")
 def contract_frame_batch(
     lo, hi, P, AB, RAY, M, t_rc, rel_tol, max_sweeps, use_bearing, contract_attitude,
-    centred=1,
+    centred=0,
 ):  # fmt: skip
     """Contract every row of ``lo, hi`` (n, 6) by all detections, to a fixpoint.
 
     Returns a boolean mask of non-empty rows. A sweep applies, for each
-    detection, the bearing contractor then HC4, then (``centred``, on
-    bounded boxes whose angles are narrower than :data:`CENTRED_MAX_ANGLE`)
-    the centred form of every detection (:func:`centred_detection`); sweeps
-    repeat until no coordinate of the box shrinks by more than ``rel_tol``
-    (relative) or ``max_sweeps`` is reached.
+    detection, the bearing contractor then HC4; ``centred`` 1 adds, and 2
+    puts in HC4's place, the centred form of every detection
+    (:func:`centred_detection`) on bounded boxes whose angles are narrower
+    than :data:`CENTRED_MAX_ANGLE` (0, the default: HC4 alone, as before).
+    Sweeps repeat until no coordinate of the box shrinks by more than
+    ``rel_tol`` (relative) or ``max_sweeps`` is reached.
     """
     n = lo.shape[0]
     k = P.shape[0]

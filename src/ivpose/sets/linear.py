@@ -44,6 +44,9 @@ from ivpose.sets.contractors import centred_gradients, centred_setup, new_centre
 PIVOT_TOL = 1e-12
 FEAS_TOL = 1e-10
 MAX_PIVOTS = 400
+#: LP rounds per box, and the relative shrink of a coordinate that triggers another one.
+LP_ROUNDS = 2
+LP_REPEAT = 0.3
 
 
 @njit(cache=True, error_model="numpy")
@@ -285,7 +288,7 @@ def new_lp_scratch(n_det):
 
 
 @njit(cache=True, error_model="numpy")
-def lp_contract(lo, hi, P, AB, M, t_rc, dims, lps):
+def lp_contract(lo, hi, P, AB, M, t_rc, dims, lps, rounds=LP_ROUNDS):
     """Contract ``lo, hi`` (6,) in place in the coordinates ``dims`` by the frame's LP.
 
     Returns False only when the box is proved empty: a lower bound above an
@@ -293,44 +296,57 @@ def lp_contract(lo, hi, P, AB, M, t_rc, dims, lps):
     A_r · w) + Σ y_r beta_r > 0`` (a rigorous Farkas certificate). Each
     bound is ``m_k ± lp_lower_bound`` with the multipliers of the float
     simplex (one phase 1, then one warm-started phase 2 per bound); the box
-    is left unchanged where the simplex fails.
+    is left unchanged where the simplex fails. The relaxation is rebuilt on
+    the contracted box (tighter: narrower angles, a nearer centre) up to
+    ``rounds`` times while some coordinate of ``dims`` loses more than
+    :data:`LP_REPEAT` of its width.
     """
     A, beta, y, T, basis, cs = lps
-    n = relaxation_rows(lo, hi, P, AB, M, t_rc, cs, A, beta)
-    if n <= 0:
-        return True
     dim = 6
     m = np.empty(dim)
     wl = np.empty(dim)
     wh = np.empty(dim)
     c = np.zeros(dim)
-    for k in range(dim):
-        mk = 0.5 * (lo[k] + hi[k])
-        m[k] = min(max(mk, lo[k]), hi[k])
-        wl[k], wh[k] = sub(lo[k], hi[k], m[k], m[k])
-    status = simplex_start(A, beta, n, wl, wh, T, basis, y)
-    if status == 2:  # proved empty if 0 = 0·w >= (a positive rigorous bound)
-        return not lp_lower_bound(A, beta, n, y, wl, wh, c) > 0.0
-    if status != 1:
-        return True
-    for k in dims:
-        for side in range(2):
-            c[:] = 0.0
-            c[k] = 1.0 if side == 0 else -1.0
-            if not simplex_duals(T, basis, n, c, y):
-                continue
-            bnd = lp_lower_bound(A, beta, n, y, wl, wh, c)
-            if not math.isfinite(bnd):
-                continue
-            if side == 0:
-                new = add_down(m[k], bnd)
-                if new > lo[k]:
-                    lo[k] = new
-            else:
-                new = sub_up(m[k], bnd)
-                if new < hi[k]:
-                    hi[k] = new
-            if lo[k] > hi[k]:
-                return False
+    w0 = np.empty(dim)
+    for _ in range(rounds):
+        n = relaxation_rows(lo, hi, P, AB, M, t_rc, cs, A, beta)
+        if n <= 0:
+            return True
+        for k in range(dim):
+            w0[k] = hi[k] - lo[k]
+            mk = 0.5 * (lo[k] + hi[k])
+            m[k] = min(max(mk, lo[k]), hi[k])
             wl[k], wh[k] = sub(lo[k], hi[k], m[k], m[k])
+        c[:] = 0.0
+        status = simplex_start(A, beta, n, wl, wh, T, basis, y)
+        if status == 2:  # proved empty if 0 = 0·w >= (a positive rigorous bound)
+            return not lp_lower_bound(A, beta, n, y, wl, wh, c) > 0.0
+        if status != 1:
+            return True
+        for k in dims:
+            for side in range(2):
+                c[:] = 0.0
+                c[k] = 1.0 if side == 0 else -1.0
+                if not simplex_duals(T, basis, n, c, y):
+                    continue
+                bnd = lp_lower_bound(A, beta, n, y, wl, wh, c)
+                if not math.isfinite(bnd):
+                    continue
+                if side == 0:
+                    new = add_down(m[k], bnd)
+                    if new > lo[k]:
+                        lo[k] = new
+                else:
+                    new = sub_up(m[k], bnd)
+                    if new < hi[k]:
+                        hi[k] = new
+                if lo[k] > hi[k]:
+                    return False
+                wl[k], wh[k] = sub(lo[k], hi[k], m[k], m[k])
+        again = False
+        for k in dims:
+            if hi[k] - lo[k] < (1.0 - LP_REPEAT) * w0[k]:
+                again = True
+        if not again:
+            break
     return True

@@ -28,10 +28,9 @@ from ivpose.sets.linear import lp_contract, new_lp_scratch
 from ivpose.sets.relaxed import contract_qrelaxed_batch
 from ivpose.sets.subpaving import Subpaving
 
-#: Default precision: 6 cm in x, y; z, roll, pitch not bisected; 1° in yaw. The hull paver's
-#: LP contraction of the final extreme boxes makes the hull tighter than 2 cm, 0.5° without
-#: it, at less cost (docs/solver.md, "Hull tightness").
-DEFAULT_EPS = np.array([0.06, 0.06, np.inf, np.inf, np.inf, np.deg2rad(1.0)])
+#: Default precision: 2 cm in x, y; z, roll, pitch not bisected; 0.5° in yaw (the
+#: estimator's and OuterSIVIA's; the image-only solver's is ``frame.FRAME_EPS``).
+DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
 YAW = 5
 UNBOUNDED_YAW_SPLIT = np.pi / 2
 #: Width fraction of the slice that the hull paver's shaving tests on a face.
@@ -40,9 +39,10 @@ SHAVE_FRAC = 0.25
 DEFAULT_EPS_REL = 0.0
 DEFAULT_SHAVE = 0
 #: Frame contractor's centred form (0 off, 1 after HC4, 2 instead of HC4 where it applies)
-#: and LP contraction of the final extreme boxes (docs/solver.md, "Hull tightness").
+#: and LP contraction of the final extreme boxes (docs/solver.md, "Hull tightness"): off in
+#: the pavers (the estimator's call), on in the image-only ``solve_frame``.
 DEFAULT_CENTRED = 0
-DEFAULT_LP = True
+DEFAULT_LP = False
 
 
 def _choose_split(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> np.ndarray:
