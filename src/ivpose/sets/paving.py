@@ -274,7 +274,7 @@ def _hull_paver_kernel(
         if not math.isinf(eps[c]):
             lp_dims[n_bis] = c
             n_bis += 1
-    lps = new_lp_scratch(P.shape[0])
+    lps = new_lp_scratch(P.shape[0] if lp else 0)
     while True:
         progressed = False
         if eps_rel > 0.0:
