@@ -193,6 +193,19 @@ def test_run_result_folder_needs_force(flight: Path, tmp_path: Path) -> None:
     assert epochs != before["epochs.csv"][0].decode() and ",predict," in epochs
 
 
+def test_run_lp_option(flight: Path, tmp_path: Path) -> None:
+    """``--lp`` is recorded in summary.json and gives domains no wider on average."""
+    widths = {}
+    for opt in ([], ["--lp"]):
+        out = tmp_path / ("lp" if opt else "plain")
+        res = invoke("run", flight, "--out", out, "--no-prediction", "--quiet", *opt)
+        assert res.exit_code == 0, res.output
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["meta"]["lp"] is bool(opt)
+        widths[bool(opt)] = summary["mean_width"]["x"]
+    assert widths[True] < widths[False]
+
+
 @pytest.mark.parametrize("cold", [True, False])
 def test_run_says_compiling_on_a_cold_cache(
     flight: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, cold: bool

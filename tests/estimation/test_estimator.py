@@ -92,6 +92,18 @@ def test_prediction_does_not_widen_image_domains(clean_flight, clean_runs):
         assert w_pred[axis] <= w_none[axis] * (1 + 1e-9), axis
 
 
+def test_lp_option_narrows_the_domains_and_keeps_the_truth(clean_flight, clean_runs):
+    """``EstimatorConfig(lp=True)``: every ok epoch of the clean flight still holds the truth,
+    and the mean x, y, yaw widths are narrower than the default's."""
+    epochs, _ = run_flight(clean_flight, EstimatorConfig(lp=True))
+    assert [e.status for e in epochs if e.kind == "image"].count("fault") == 0
+    assert _not_contained(clean_flight, epochs) == []
+    w_lp = score(clean_flight, epochs).mean_width
+    w_default = score(clean_flight, clean_runs[0]).mean_width
+    for axis in ("x", "y", "yaw"):
+        assert w_lp[axis] < 0.97 * w_default[axis], axis
+
+
 @pytest.mark.parametrize("scenario", ["distorted", "sparse"])
 @pytest.mark.slow
 def test_other_clean_scenarios_are_sound(scenario):

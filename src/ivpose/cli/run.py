@@ -73,6 +73,13 @@ def run_command(
     shave: int | None = typer.Option(
         None, "--shave", help="Slices shaved off each final extreme box per face (0: off)."
     ),
+    lp: bool = typer.Option(
+        False,
+        "--lp",
+        help="LP contraction of the hull's faces: hulls within ~10 % of the "
+        "feasible set; off by default (docs/solver.md: narrower domains miss the truth more "
+        "often after undetected outliers).",
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP.format("result folder")),
 ) -> None:
@@ -100,6 +107,7 @@ def run_command(
             hull_relax=hull_relax,
             **({} if eps_rel is None else {"eps_rel": eps_rel}),
             **({} if shave is None else {"shave": shave}),
+            lp=lp,
         )
         check_run_size(ds, config)
     except ValueError as exc:
@@ -150,6 +158,7 @@ def run_command(
         "hybrid_wall_s": hybrid_s,
         "eps_rel": config.eps_rel,
         "shave": config.shave,
+        "lp": config.lp,
         "warmup_s": warmup_s,
     }
     try:

@@ -70,7 +70,7 @@ from ivpose.model.flight import Dataset
 from ivpose.model.landmarks import Landmarks
 from ivpose.model.measurements import Detections, SensorRow, VelocityRow
 from ivpose.sets.contractors import Contractor, CtcBox, CtcFrame, FrameData
-from ivpose.sets.paving import DEFAULT_EPS, DEFAULT_EPS_REL, DEFAULT_SHAVE
+from ivpose.sets.paving import DEFAULT_EPS, DEFAULT_EPS_REL, DEFAULT_LP, DEFAULT_SHAVE
 from ivpose.sets.subpaving import Subpaving
 
 
@@ -174,6 +174,12 @@ class EstimatorConfig:
     shave : int
         Slices shaved off each face's final extreme box (0: off); see
         :func:`ivpose.sets.paving.hull_paving` and docs/solver.md.
+    lp : bool
+        LP contraction of the final extreme boxes of the hull paver
+        (:mod:`ivpose.sets.linear`): hulls within ~10 % of the feasible set,
+        at about the same cost. Off by default: on flights with undetected
+        out-of-bound detections the narrower domains miss the truth more
+        often (docs/solver.md); in-bound guarantees are the same.
     """
 
     eps: np.ndarray = field(default_factory=lambda: DEFAULT_EPS.copy())
@@ -188,6 +194,7 @@ class EstimatorConfig:
     eps_rel: float = DEFAULT_EPS_REL
     shave: int = DEFAULT_SHAVE
     q_guard: int = 1
+    lp: bool = DEFAULT_LP
 
     def __post_init__(self) -> None:
         if not self.hull_relax >= 1.0:
@@ -516,8 +523,9 @@ class Estimator:
             return EMPTY_PAVING
         cfg = self.config
         return solve_frame_data(
-            ctc, lo, hi, cfg.eps, cfg.max_boxes, cfg.hull_relax, cfg.eps_rel, cfg.shave
-        )
+            ctc, lo, hi, cfg.eps, cfg.max_boxes, cfg.hull_relax, cfg.eps_rel, cfg.shave,
+            lp=bool(cfg.lp),
+        )  # fmt: skip
 
     # -- relaxed policies (docs/robustness.md) ---------------------------------
 
