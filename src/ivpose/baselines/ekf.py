@@ -516,17 +516,19 @@ class EKF:
         x0 = np.asarray(x0, float)
         x = x0.copy() if start is None else np.asarray(start, float).copy()
         n = len(points_w)
+        uv = np.asarray(uv, float)
+        diag = np.arange(n)
         for _ in range(max(1, cfg.iterations)):
             pred, J, J_point, depth = reprojection_jacobian(self.camera, x, points_w)
             if np.any(depth <= 1e-6) or not np.all(np.isfinite(pred)):
                 return None
             H = J.reshape(2 * n, 6)
             R = np.zeros((2 * n, 2 * n))
-            for j, block in enumerate(self._pixel_covariance(J_point)):
-                R[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = block
+            # block j of the block diagonal is R[2j:2j+2, 2j:2j+2]
+            R.reshape(n, 2, n, 2)[diag, :, diag, :] = self._pixel_covariance(J_point)
             dx = x - x0
             dx[_ANGLES] = wrap_angle(dx[_ANGLES])
-            y = (np.asarray(uv, float) - pred).reshape(-1) + H @ dx
+            y = (uv - pred).reshape(-1) + H @ dx
             S = H @ P0 @ H.T + R
             try:
                 K = np.linalg.solve(S, H @ P0).T
