@@ -318,3 +318,22 @@ def test_needs_compiling_false_once_compiled() -> None:
 
     warm_up(EstimatorConfig())
     assert needs_compiling() is False
+
+
+@pytest.mark.parametrize(("scenario", "expected"), [("distorted", "distorted"), ("paper", "paper")])
+def test_run_warms_up_the_kernels_its_camera_needs(
+    scenario: str, expected: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A distorted camera's undistortion kernels are compiled before the timed loop."""
+    write_dataset(simulate(scenario, duration=0.3), tmp_path / "flight")
+    seen = []
+
+    def warm_up(config, scenario="paper"):
+        seen.append(scenario)
+        return 0.0
+
+    monkeypatch.setattr("ivpose.evaluation.experiment.warm_up", warm_up)
+    res = invoke("run", tmp_path / "flight", "--out", tmp_path / "out", "--quiet",
+                 "--estimate", "centre")  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert seen == [expected]

@@ -112,7 +112,7 @@ def run_command(
         check_run_size(ds, config)
     except ValueError as exc:
         fail(exc)
-    warmup_s = _warm_up(console, config)
+    warmup_s = _warm_up(console, config, distorted=ds.camera.has_distortion)
     columns = (
         TextColumn("[bold]localizing"),
         BarColumn(),
@@ -171,15 +171,20 @@ def run_command(
         console.print(f"warning: {warning}", style="yellow", markup=False, highlight=False)
 
 
-def _warm_up(console, config) -> float:
-    """Compile or load the Numba code before the timed loop; say so on a first run."""
+def _warm_up(console, config, distorted: bool = False) -> float:
+    """Compile or load the Numba code before the timed loop; say so on a first run.
+
+    A camera with distortion also needs the undistortion kernels: the warm-up
+    flight is then the ``distorted`` scenario (which runs every kernel of the
+    ``paper`` one too), so that they are not compiled inside the timed loop.
+    """
     import time
 
     from ivpose.evaluation.experiment import warm_up
 
     compile_notice(console)
     t0 = time.perf_counter()
-    warm_up(config)
+    warm_up(config, scenario="distorted" if distorted else "paper")
     return time.perf_counter() - t0
 
 
