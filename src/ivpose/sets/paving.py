@@ -149,6 +149,19 @@ def _depth(lo, hi, eps):
 
 
 @njit(cache=True, error_model="numpy")
+def _remove_box(j, n, lo, hi, final, shaved, lp_done):
+    """Remove box ``j`` of the ``n`` live ones (the last moves into its slot); the new ``n``."""
+    n -= 1
+    if j != n:
+        lo[j] = lo[n]
+        hi[j] = hi[n]
+        final[j] = final[n]
+        shaved[j] = shaved[n]
+        lp_done[j] = lp_done[n]
+    return n
+
+
+@njit(cache=True, error_model="numpy")
 def _extreme_box(lo, hi, final, n, k, side, eps):
     """Index of the box with the most extreme bound of coordinate k (side 0: lower).
 
@@ -302,13 +315,7 @@ def _hull_paver_kernel(
                     n_ctc += 1
                     progressed = True
                     if not lp_contract(lo[j], hi[j], P, AB, M, t_rc, lp_dims, lps):
-                        n -= 1
-                        if j != n:
-                            lo[j] = lo[n]
-                            hi[j] = hi[n]
-                            final[j] = final[n]
-                            shaved[j] = shaved[n]
-                            lp_done[j] = lp_done[n]
+                        n = _remove_box(j, n, lo, hi, final, shaved, lp_done)
                         if n == 0:
                             return lo[:0], hi[:0], n_ctc, False
                     continue
@@ -381,14 +388,7 @@ def _hull_paver_kernel(
                 if ok:
                     final[j] = _split_dim(lo[j], hi[j], eps_now) < 0
                 else:
-                    # remove j: move the last box into its slot
-                    n -= 1
-                    if j != n:
-                        lo[j] = lo[n]
-                        hi[j] = hi[n]
-                        final[j] = final[n]
-                        shaved[j] = shaved[n]
-                        lp_done[j] = lp_done[n]
+                    n = _remove_box(j, n, lo, hi, final, shaved, lp_done)
                     if n == 0:
                         return lo[:0], hi[:0], n_ctc, False
                 progressed = True
