@@ -66,7 +66,7 @@ import numpy as np
 
 from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf
 from ivpose.fusion import Estimate
-from ivpose.fusion.smoother import filter_chains, rts_smooth, snapshot, states_between
+from ivpose.fusion.smoother import smooth_flight, snapshot, states_between
 from ivpose.model.angles import TWO_PI, angle_contained, wrap_angle
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
@@ -196,13 +196,8 @@ class _Track:
         self.ds, self.states = ds, states
         self.next: dict[int, int] = {}  # frame index -> next frame index of its chain
         self.smoothed: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        if not smooth:
-            return
-        for chain in filter_chains(states, filt):
-            times = [float(ds.frame_t[i]) for i in chain]
-            got = rts_smooth(times, [states[i] for i in chain], ds.velocity)
-            self.smoothed.update(zip(chain, got, strict=True))
-            self.next.update(zip(chain[:-1], chain[1:], strict=True))
+        if smooth:
+            self.smoothed, self.next = smooth_flight(ds.frame_t, ds.velocity, states, filt)
 
     def at_frame(self, i: int) -> tuple[np.ndarray, np.ndarray] | None:
         """``(x, P)`` at frame ``i`` (smoothed when smoothing), ``None`` without a state."""

@@ -220,6 +220,24 @@ def filter_chains(states: dict[int, EKF], filt: Sequence[Epoch]) -> list[list[in
     return chains
 
 
+def smooth_flight(
+    frame_t: np.ndarray, velocity: np.ndarray, states: dict[int, EKF], filt: Sequence[Epoch]
+) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], dict[int, int]]:
+    """Smoothed ``(x, P)`` of every frame with a filter state, chain by chain.
+
+    Returns the smoothed states (frame index -> ``(x, P)``) and, for every
+    frame but the last of its chain, the next frame index of the chain.
+    """
+    smoothed: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    following: dict[int, int] = {}
+    for chain in filter_chains(states, filt):
+        times = [float(frame_t[i]) for i in chain]
+        got = rts_smooth(times, [states[i] for i in chain], velocity)
+        smoothed.update(zip(chain, got, strict=True))
+        following.update(zip(chain[:-1], chain[1:], strict=True))
+    return smoothed, following
+
+
 def run_rts(dataset: Dataset, config: EKFConfig | None = None) -> list[Epoch]:
     """The EKF baseline smoothed over the flight (EKF-RTS, no domain involved).
 
@@ -244,14 +262,12 @@ def run_rts(dataset: Dataset, config: EKFConfig | None = None) -> list[Epoch]:
         return ekf, {}
 
     epochs = run_ekf(dataset, config, after_frame=record)
-    for chain in filter_chains(states, epochs):
-        times = [float(dataset.frame_t[i]) for i in chain]
-        for i, (x, P) in zip(chain, rts_smooth(times, [states[i] for i in chain], dataset.velocity),
-                             strict=True):  # fmt: skip
-            e = epochs[i]
-            e.estimate = x
-            e.extra.update({f"sd_{ax}": float(np.sqrt(P[k, k])) for k, ax in enumerate(_AXES)})
-            e.extra.update(covariance_columns(P))
+    smoothed, _ = smooth_flight(dataset.frame_t, dataset.velocity, states, epochs)
+    for i, (x, P) in smoothed.items():
+        e = epochs[i]
+        e.estimate = x
+        e.extra.update({f"sd_{ax}": float(np.sqrt(P[k, k])) for k, ax in enumerate(_AXES)})
+        e.extra.update(covariance_columns(P))
     return epochs
 
 
@@ -261,6 +277,7 @@ __all__ = [
     "propagate",
     "rts_smooth",
     "run_rts",
+    "smooth_flight",
     "smoothing_gain",
     "snapshot",
     "states_between",
