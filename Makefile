@@ -17,11 +17,15 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/ivpose experiment paper --out results/demo --force
 
+# the suite on both cores of the CI machine (one file per worker at a time: module fixtures
+# are built once); PYTEST_WORKERS=0 runs it in one process
+PYTEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/ivpose bench

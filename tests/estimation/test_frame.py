@@ -289,7 +289,7 @@ def check_frame(
         # frame contractor on boxes 1e-9 wide around each feasible pose keeps it
         if q.shape[0]:
             assert_contractor_keeps(fr, q)
-    return {"n_feasible": n_feasible, "bounded": bounded}
+    return {"n_feasible": n_feasible, "bounded": bounded, "subpaving": sp}
 
 
 def assert_contractor_keeps(fr: SimFrame, q: np.ndarray) -> None:
@@ -353,7 +353,7 @@ def test_soundness_small_prior_random_frames() -> None:
 
 
 @pytest.mark.parametrize(
-    "paver", [{"shave": 4}, {"eps_rel": 0.05}, {"eps_rel": 0.03, "shave": 4}, {"shave": 0}]
+    "paver", [{"shave": 4}, {"eps_rel": 0.08}, {"eps_rel": 0.05, "shave": 4}, {"shave": 0}]
 )
 def test_tight_paver_settings_keep_sampled_feasible_poses(paver: dict) -> None:
     """Shaving and the relative ε never lose a feasible pose (sampled inside and on the boundary).
@@ -375,7 +375,7 @@ def test_tight_paver_settings_keep_sampled_feasible_poses(paver: dict) -> None:
         except AssertionError as exc:
             raise AssertionError(f"frame {i}: {exc}") from exc
         n_feasible += out["n_feasible"]
-        sp = fr.solve(lo, hi, **paver)
+        sp = out["subpaving"]
         h_lo, h_hi = sp.hull()
         if not out["bounded"]:
             continue

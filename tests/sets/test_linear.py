@@ -58,7 +58,11 @@ def _sin_cos(x: Fraction) -> tuple[Fraction, Fraction]:
     """sin and cos of ``|x| <= 4`` to within :data:`TRIG_ERR` (alternating Taylor series).
 
     Past ``n > |x|`` the terms decrease, so the error is below the first
-    omitted term; 80 terms make that far below ``TRIG_ERR``.
+    omitted term; 80 terms make that far below ``TRIG_ERR``. The sums are
+    then rounded to a multiple of ``2**-200`` (an error below ``2**-200``,
+    far below ``TRIG_ERR / 10``): exact arithmetic on the 80-term sums, whose
+    denominators have thousands of bits, would cost more than the rest of the
+    check.
     """
     assert abs(x) <= 4
     s, c = Fraction(0), Fraction(0)
@@ -74,7 +78,12 @@ def _sin_cos(x: Fraction) -> tuple[Fraction, Fraction]:
             s -= term
         term = term * x / (n + 1)
     assert abs(term) < TRIG_ERR / 10
-    return s, c
+    return _round_dyadic(s), _round_dyadic(c)
+
+
+def _round_dyadic(x: Fraction) -> Fraction:
+    """``x`` rounded to the nearest multiple of ``2**-200``."""
+    return Fraction(round(x * 2**200), 2**200)
 
 
 def _rotation(q) -> list[list[Fraction]]:
