@@ -327,3 +327,67 @@ def test_quaternion_closed_form_matches_scipy() -> None:
         assert np.allclose(q, ref, rtol=0, atol=1e-15) or (
             abs(q[3]) < 1e-15 and np.allclose(q, -ref, rtol=0, atol=1e-15)
         ), (roll, pitch, yaw, q, ref)
+
+
+def _read_both(out: Path):
+    """``epochs.csv`` read column by column (None: refused) and row by row (or its error)."""
+    from ivpose.io.dataset import DatasetError, read_csv_table
+    from ivpose.io.results import EPOCH_COLUMNS, _epoch, _epochs_by_column
+
+    try:
+        table = read_csv_table(
+            out / "epochs.csv", EPOCH_COLUMNS, keep_extra=True,
+            required=("t", "kind", "status", "n_landmarks", "n_boxes"),
+        )  # fmt: skip
+    except DatasetError:  # refused before any row is read (an empty required cell)
+        return None, None
+    extra = [c for c in table.columns if c not in EPOCH_COLUMNS]
+    try:
+        by_row = [_epoch(table, k, extra) for k in range(len(table.lines))]
+    except Exception as exc:  # noqa: BLE001 - compared below
+        by_row = exc
+    return _epochs_by_column(table, extra), by_row
+
+
+def _same_epochs(a: list[Epoch], b: list[Epoch]) -> bool:
+    def key(e: Epoch):
+        vecs = [None if v is None else v.tolist() for v in (e.lo, e.hi, e.estimate)]
+        return (e.t, e.frame, e.kind, e.status, e.n_landmarks, e.n_boxes, vecs, e.extra)
+
+    return [key(e) for e in a] == [key(e) for e in b]
+
+
+def test_column_reader_equals_the_row_reader(written) -> None:
+    """Read column by column, the same epochs as row by row; refused whenever a row is bad.
+
+    Single-cell edits of every kind of column, to values that are valid
+    (another number, an int extra, inf) or not (text, NaN, empty, negative,
+    a fault row with a domain): the fast reader never accepts a file the
+    row reader refuses, and where both accept they agree to the bit.
+    """
+    out, _, _ = written
+    fast, slow = _read_both(out)
+    assert fast is not None and _same_epochs(fast, slow)
+    original = (out / "epochs.csv").read_text()
+    header = original.splitlines()[0].split(",")
+    rng = random.Random(5)
+    values = ["", "x", "nan", "inf", "-inf", "-1", "0", "7", "2.5", "1e3", "ok", "fault", "image",
+              "predict", " 3", "1_0", "-0.0"]  # fmt: skip
+    n_refused = n_accepted = 0
+    for _ in range(300):
+        lines = original.splitlines()
+        k = rng.randrange(1, len(lines))
+        cells = lines[k].split(",")
+        cells[rng.randrange(len(header))] = rng.choice(values)
+        lines[k] = ",".join(cells)
+        (out / "epochs.csv").write_text("\n".join(lines) + "\n")
+        fast, slow = _read_both(out)
+        if slow is None:
+            continue
+        if isinstance(slow, Exception):
+            assert fast is None, f"line {k + 1}: the column reader accepts what {slow} refuses"
+            n_refused += 1
+        elif fast is not None:
+            assert _same_epochs(fast, slow), f"line {k + 1}: {cells}"
+            n_accepted += 1
+    assert n_refused > 50 and n_accepted > 50  # both sides were exercised

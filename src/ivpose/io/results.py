@@ -263,7 +263,9 @@ def write_results(
 @functools.lru_cache(maxsize=4096)  # extension cells repeat ("0", "nominal", ...)
 def _parse_extra(text: str) -> Any:
     """An extension cell as int, else float, else text (immutable, so the cache may share it)."""
-    for conv in (int, float):
+    # int() never reads a '.', 'e' or 'E' (most cells: floats), so skip its exception there
+    convs = (float,) if ("." in text or "e" in text or "E" in text) else (int, float)
+    for conv in convs:
         try:
             return conv(text)
         except ValueError:
@@ -315,6 +317,85 @@ def _epoch(table, k: int, extra_cols: list[str]) -> Epoch:
     )
 
 
+def _column_floats(texts: Sequence[str]) -> np.ndarray:
+    """A column as floats, NaN for an empty cell; ``ValueError`` on a cell that is not a number."""
+    return np.array([math.nan if t == "" else float(t) for t in texts], dtype=float)
+
+
+def _epochs_by_column(table, extra_cols: list[str]) -> list[Epoch] | None:
+    """The epochs of a table that breaks none of :func:`_epoch`'s rules, else ``None``.
+
+    The same rules as :func:`_epoch`, checked a column at a time (Python's
+    ``float`` and ``int`` on each cell, as there); on the first doubt it
+    returns ``None`` and the caller reads row by row, which names the row
+    and the problem. The result equals the row-by-row one
+    (tests/io/test_results.py).
+    """
+    c = table.columns
+    n = len(table.lines)
+    kinds, statuses = c["kind"], c["status"]
+    if not set(kinds) <= set(EpochKind._value2member_map_):
+        return None
+    if not set(statuses) <= set(EpochStatus._value2member_map_):
+        return None
+    try:
+        t = _column_floats(c["t"])
+        n_lm = [int(x) for x in c["n_landmarks"]]
+        n_box = [int(x) for x in c["n_boxes"]]
+        frames = [None if x == "" else int(x) for x in c["frame"]]
+        vec = {
+            name: np.column_stack([_column_floats(c[col]) for col in cols]) if n else None
+            for name, cols in (
+                ("lo", BOUND_COLUMNS[0::2]), ("hi", BOUND_COLUMNS[1::2]), ("estimate", AXES)
+            )
+        }  # fmt: skip
+    except ValueError:
+        return None
+    if n == 0:
+        return []
+    if not (np.all(np.isfinite(t)) and min(n_lm) >= 0 and min(n_box) >= 0):
+        return None
+    given = {}
+    for name, cols in (
+        ("lo", BOUND_COLUMNS[0::2]),
+        ("hi", BOUND_COLUMNS[1::2]),
+        ("estimate", AXES),
+    ):
+        empty = np.array([[x == "" for x in c[col]] for col in cols]).T
+        full = ~empty.any(axis=1)
+        partly = ~(full | empty.all(axis=1))
+        if np.any(partly) or np.any(np.isnan(vec[name][full])):
+            return None  # partly empty, or NaN written as a number
+        given[name] = full
+    ok = np.array([s == "ok" for s in statuses])
+    if np.any(~ok & (given["lo"] | given["hi"] | given["estimate"])):
+        return None
+    if np.any(given["lo"] != given["hi"]):
+        return None
+    for kind, frame in zip(kinds, frames, strict=True):
+        if (frame is None) != (kind == "predict") or (frame is not None and frame < 0):
+            return None
+    extra = [
+        {col: _parse_extra(c[col][k]) for col in extra_cols if c[col][k] != ""} for k in range(n)
+    ]
+    lo, hi, est = vec["lo"], vec["hi"], vec["estimate"]
+    return [
+        Epoch(
+            t=float(t[k]),
+            frame=frames[k],
+            kind=kinds[k],
+            status=statuses[k],
+            n_landmarks=n_lm[k],
+            n_boxes=n_box[k],
+            lo=lo[k].copy() if given["lo"][k] else None,
+            hi=hi[k].copy() if given["hi"][k] else None,
+            estimate=est[k].copy() if given["estimate"][k] else None,
+            extra=extra[k],
+        )
+        for k in range(n)
+    ]
+
+
 def read_results(out_dir: str | os.PathLike) -> list[Epoch]:
     """Read ``epochs.csv`` of a result folder (strictly; extra columns -> ``extra``).
 
@@ -330,7 +411,9 @@ def read_results(out_dir: str | os.PathLike) -> list[Epoch]:
             required=("t", "kind", "status", "n_landmarks", "n_boxes"),
         )  # fmt: skip
         extra_cols = [c for c in table.columns if c not in EPOCH_COLUMNS]
-        epochs = [_epoch(table, k, extra_cols) for k in range(len(table.lines))]
+        epochs = _epochs_by_column(table, extra_cols)
+        if epochs is None:  # some row breaks a rule: the row-by-row reader names the first one
+            epochs = [_epoch(table, k, extra_cols) for k in range(len(table.lines))]
         bad = np.flatnonzero(np.diff([e.t for e in epochs]) < 0)
         if bad.size:
             raise table.error(int(bad[0]) + 1, "rows are not sorted by t")
