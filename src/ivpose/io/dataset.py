@@ -602,7 +602,8 @@ def read_yaml(path: Path) -> dict:
     except (OSError, UnicodeDecodeError) as exc:
         raise DatasetError(f"dataset.yaml: cannot be read ({exc})") from None
     try:
-        doc = yaml.safe_load(text)
+        # safe_load's loader, libyaml's C build of it when pyyaml has one (ten times faster)
+        doc = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
