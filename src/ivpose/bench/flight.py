@@ -136,6 +136,25 @@ def _code_env(src: str | os.PathLike) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
 
 
+#: What every ``ivpose run`` pays before its first epoch, as a child process of its own: the
+#: interpreter, the imports of the run path, Numba's CPU target (set up when the first cached
+#: kernel is loaded; it imports ``scipy.linalg`` for BLAS) and reading the dataset.
+_STARTUP_CODE = """
+import sys
+import rich.progress
+from ivpose.cli import app
+from ivpose.estimation.estimator import run_flight
+from ivpose.estimation.protection import add_protection_levels
+from ivpose.evaluation.score import score, summarize
+from ivpose.fusion.hybrid import run_hybrid
+from ivpose.interval.rounding import add_down
+from ivpose.io.dataset import load_dataset
+from ivpose.io.results import write_results
+add_down(1.0, 2.0)
+load_dataset(sys.argv[1])
+"""
+
+
 def run_process_bench(
     console: Console | None = None,
     scenarios: tuple[str, ...] = ("paper", "distorted"),
@@ -151,6 +170,12 @@ def run_process_bench(
     is kept. ``loop`` is the estimator loop (``meta.wall_time_s`` of
     ``summary.json``), ``process`` the whole command (interpreter start-up,
     imports, loading, warm-up, scoring, writing).
+
+    ``start-up``: the CPU of a child that only starts the interpreter,
+    imports what ``ivpose run`` imports, loads one cached kernel (which sets
+    up Numba's CPU target) and reads the dataset (:data:`_STARTUP_CODE`):
+    the part of the process that no change to the estimator can remove.
+    ``hybrid``: ``meta.hybrid_wall_s`` (the default point estimate).
 
     ``baseline``: the source folder (``.../src``) of another version of
     ivpose, run the same way, its runs alternating with this version's
@@ -176,21 +201,26 @@ def run_process_bench(
                        str(Path(tmp) / f"{name}-{code}"), "--quiet", "--force"]
                 for code in codes
             }  # fmt: skip
+            startup = [sys.executable, "-c", _STARTUP_CODE, str(folder)]
             for code, env in codes.items():  # the Numba cache is loaded (or compiled), untimed
                 _timed_run(args[code], env)
             for _ in range(repeat):
                 for code, env in codes.items():
                     wall, cpu = _timed_run(args[code], env)
                     summary = Path(tmp) / f"{name}-{code}" / "summary.json"
-                    loop = float(json.loads(summary.read_text())["meta"]["wall_time_s"])
-                    runs[code].append((loop, wall, cpu))
+                    meta = json.loads(summary.read_text())["meta"]
+                    start = _timed_run(startup, env)[1]
+                    runs[code].append(
+                        (float(meta["wall_time_s"]), wall, cpu, start, meta["hybrid_wall_s"])
+                    )
             for code in codes:
-                loop = min(r[0] for r in runs[code])
-                wall = min(r[1] for r in runs[code])
-                cpu = min(r[2] for r in runs[code])
+                loop, wall, cpu, start, hybrid = (min(r[i] for r in runs[code]) for i in range(5))
                 rows[(name, code)] = {
                     "flight_s": flight_s,
                     "loop_s": loop,
+                    "hybrid_s": hybrid,
+                    "startup_cpu_s": start,
+                    "startup_share": start * PROCESS_TARGET / flight_s,
                     "loop_rtf": flight_s / loop,
                     "process_s": wall,
                     "process_cpu_s": cpu,
@@ -200,20 +230,23 @@ def run_process_bench(
     title = (f"ivpose run, whole process (python -m ivpose run, best of {repeat}, warm Numba "
              "cache; targets: loop 100x, process 40x real time)")  # fmt: skip
     table = Table(title=title)
-    for col in ("flight", "code", "s", "loop s", "loop ×rt", "vs 100×", "process s", "cpu s",
-                "process ×rt", "cpu ×rt", "vs 40×"):  # fmt: skip
+    for col in ("flight", "code", "s", "loop s", "loop ×rt", "vs 100×", "hybrid s",
+                "start-up cpu s", "of 40× budget", "process s", "cpu s", "process ×rt",
+                "cpu ×rt", "vs 40×"):  # fmt: skip
         table.add_column(col, justify="right")
     for (name, code), r in rows.items():
         table.add_row(
             name, code, f"{r['flight_s']:.0f}", f"{r['loop_s']:.2f}", f"{r['loop_rtf']:.0f}",
-            f"{r['loop_rtf'] / LOOP_TARGET:.2f}", f"{r['process_s']:.2f}",
-            f"{r['process_cpu_s']:.2f}", f"{r['process_rtf']:.0f}",
+            f"{r['loop_rtf'] / LOOP_TARGET:.2f}", f"{r['hybrid_s']:.2f}",
+            f"{r['startup_cpu_s']:.2f}", f"{100 * r['startup_share']:.0f} %",
+            f"{r['process_s']:.2f}", f"{r['process_cpu_s']:.2f}", f"{r['process_rtf']:.0f}",
             f"{r['process_cpu_rtf']:.0f}", f"{r['process_rtf'] / PROCESS_TARGET:.2f}",
         )  # fmt: skip
         if code == "after" and (name, "before") in rows:
             b = rows[(name, "before")]
             table.add_row(
                 name, "speed-up", "", f"{b['loop_s'] / r['loop_s']:.2f}×", "", "",
+                f"{b['hybrid_s'] / max(r['hybrid_s'], 1e-9):.2f}×", "", "",
                 f"{b['process_s'] / r['process_s']:.2f}×",
                 f"{b['process_cpu_s'] / r['process_cpu_s']:.2f}×", "", "", "",
             )  # fmt: skip
