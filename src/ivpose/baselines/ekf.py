@@ -7,9 +7,18 @@ only offers one batch ``update(z, HJacobian, Hx)``: it has no per-measurement
 gating, no iterated update, no angle wrapping, and its ``predict`` is linear
 (``F x + B u``), so the non-linear kinematics, the gated iterated landmark
 updates and the PnP re-initialisation below would all be written outside it
-anyway. The filter itself is ~150 lines of numpy; owning it keeps every
-equation visible and testable (the reprojection Jacobian is checked against
-finite differences and ``cv2.projectPoints``).
+anyway. The filter itself is ~150 lines; owning it keeps every equation
+visible and testable (the reprojection Jacobian is checked against finite
+differences and ``cv2.projectPoints``).
+
+The hot paths are compiled with Numba (``_*_kernel``): a prediction over
+all the velocity rows between two times (:meth:`EKF.propagate`), the gated
+iterated update of one frame (:meth:`EKF.update_landmarks`, all its
+Gauss-Newton iterations, reprojections, Jacobians, gains and gating in one
+call) and the generic update. The hybrid estimate and its smoother run
+them ~10^4 times per flight, where per-call numpy on 6x6 to 12x12 matrices
+cost more than the arithmetic; the methods are thin wrappers around the
+kernels (one implementation of each computation).
 
 Model
 -----
@@ -25,9 +34,7 @@ State ``x = (x, y, z, roll, pitch, yaw)`` (the pose of the spec), covariance ``P
   ``dt`` adds ``Q = Gamma diag(s_v^2, s_w^2) Gamma^T`` with
   ``Gamma = d x(t + dt) / d u ~ blockdiag(R_wr, E) dt``, i.e. a standard
   deviation growing like ``s dt`` (not ``s sqrt(dt)``: that would assume white
-  noise inside the row); rows are taken as independent of each other. The
-  integration and the reprojection Jacobians are compiled with Numba (the
-  hybrid estimate and its smoother predict ~10^5 short spans per flight).
+  noise inside the row); rows are taken as independent of each other.
 * **Updates** at each image epoch, in this order:
 
   1. altitude, roll and pitch (linear, one 3-D update, not gated: the
@@ -77,7 +84,7 @@ import numpy as np
 from numba import njit
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
-from ivpose.model.angles import wrap_angle
+from ivpose.model.angles import TWO_PI, wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.covariance import covariance_columns
@@ -183,6 +190,75 @@ def _predict_kernel(
     return x, 0.5 * (P + P.T), F
 
 
+@njit(cache=True)
+def _wrap(a: float) -> float:
+    """:func:`~ivpose.model.angles.wrap_angle` of one angle (its formula; Numba cannot call it)."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True)
+def _wrap_angles(x: np.ndarray) -> None:
+    """Wrap the angle components ``x[3:6]`` in place."""
+    for k in range(3, 6):
+        x[k] = _wrap(x[k])
+
+
+@njit(cache=True)
+def _predict_span_kernel(
+    x: np.ndarray, P: np.ndarray, u: np.ndarray, dt: float, max_step: float, Q_u: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`EKF.predict` of one span: new ``x`` (angles wrapped), ``P`` and ``F``."""
+    if dt <= 0.0:
+        return x.copy(), P.copy(), np.eye(6)
+    x, P, F = _predict_kernel(x, P, u, dt, max_step, Q_u)
+    _wrap_angles(x)
+    return x, P, F
+
+
+@njit(cache=True)
+def _segments_kernel(times: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """Row index and length of each span of :func:`velocity_segments`."""
+    n = times.shape[0]
+    if not t1 > t0 or n == 0:
+        return np.empty(0, np.int64), np.empty(0)
+    k = max(0, np.searchsorted(times, t0, side="right") - 1)
+    rows = np.empty(n - k, np.int64)
+    dts = np.empty(n - k)
+    m = 0
+    t = t0
+    while t < t1:  # at most n - k turns: the last row holds until t1
+        end = times[k + 1] if k + 1 < n else math.inf
+        stop = min(end, t1)
+        if stop > t:
+            rows[m] = k
+            dts[m] = stop - t
+            m += 1
+        t = stop
+        k += 1
+    return rows[:m], dts[:m]
+
+
+@njit(cache=True)
+def _propagate_kernel(
+    x: np.ndarray,
+    P: np.ndarray,
+    velocity: np.ndarray,
+    t0: float,
+    t1: float,
+    max_step: float,
+    Q_u: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`EKF.propagate`: one :func:`_predict_span_kernel` per velocity span of ``[t0, t1)``."""
+    rows, dts = _segments_kernel(velocity[:, 0], t0, t1)
+    x, P = x.copy(), P.copy()
+    F = np.eye(6)
+    for m in range(rows.shape[0]):
+        u = np.ascontiguousarray(velocity[rows[m], 1:])
+        x, P, F_span = _predict_span_kernel(x, P, u, dts[m], max_step, Q_u)
+        F = F_span @ F
+    return x, P, F
+
+
 @njit(cache=True, error_model="numpy")
 def _pixel_kernel(
     p_c: np.ndarray, fx: float, fy: float, cx: float, cy: float, dist: np.ndarray
@@ -246,6 +322,177 @@ def _reprojection_kernel(
     return uv, J_pose, J_point, p_c[:, 2].copy()
 
 
+@njit(cache=True, error_model="numpy")
+def _pixel_covariance_kernel(
+    J_point: np.ndarray, var_pixel: float, var_landmark: float
+) -> np.ndarray:
+    """``(n, 2, 2)`` pixel covariances ``var_pixel I + var_landmark J_point J_point^T``."""
+    n = J_point.shape[0]
+    out = np.empty((n, 2, 2))
+    for i in range(n):
+        for a in range(2):
+            for b in range(2):
+                s = J_point[i, a, 0] * J_point[i, b, 0]
+                s += J_point[i, a, 1] * J_point[i, b, 1]
+                s += J_point[i, a, 2] * J_point[i, b, 2]
+                out[i, a, b] = var_landmark * s + (var_pixel if a == b else 0.0)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _update_kernel(
+    x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float
+) -> tuple[bool, float, np.ndarray, np.ndarray]:
+    """:meth:`EKF.update`: ``(accepted, nis, x, P)`` (``x``, ``P`` unchanged when rejected)."""
+    S = H @ P @ H.T + R
+    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(y))):
+        return False, np.nan, x, P
+    try:
+        S_inv_y = np.linalg.solve(S, y)
+    except Exception:  # singular S
+        return False, np.inf, x, P
+    nis = np.dot(y, S_inv_y)
+    if not np.isfinite(nis) or nis > gate:
+        return False, nis, x, P
+    K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S, P symmetric)
+    x_new = x + K @ y
+    _wrap_angles(x_new)
+    IKH = np.eye(6) - K @ H
+    P_new = IKH @ P @ IKH.T + K @ R @ K.T  # Joseph form
+    return True, nis, x_new, 0.5 * (P_new + P_new.T)
+
+
+@njit(cache=True, error_model="numpy")
+def _nis_kernel(
+    x: np.ndarray,
+    P: np.ndarray,
+    pts: np.ndarray,
+    uv: np.ndarray,
+    R_rc: np.ndarray,
+    t_rc: np.ndarray,
+    intrinsics: np.ndarray,
+    dist: np.ndarray,
+    var_pixel: float,
+    var_landmark: float,
+) -> np.ndarray:
+    """Normalised innovations squared ``(n,)`` of detections at ``(x, P)`` (inf if behind)."""
+    pred, J, J_point, depth = _reprojection_kernel(x, pts, R_rc, t_rc, intrinsics, dist)
+    C = _pixel_covariance_kernel(J_point, var_pixel, var_landmark)
+    nis = np.full(pts.shape[0], np.inf)
+    for i in range(pts.shape[0]):
+        y = uv[i] - pred[i]
+        if not (depth[i] > 1e-6 and np.isfinite(y[0]) and np.isfinite(y[1])):
+            continue
+        Ji = np.ascontiguousarray(J[i])
+        S = Ji @ P @ Ji.T + C[i]
+        sol = np.linalg.solve(S, y)
+        nis[i] = y[0] * sol[0] + y[1] * sol[1]
+    return nis
+
+
+@njit(cache=True, error_model="numpy")
+def _iterated_kernel(
+    x0: np.ndarray,
+    P0: np.ndarray,
+    start: np.ndarray,
+    pts: np.ndarray,
+    uv: np.ndarray,
+    R_rc: np.ndarray,
+    t_rc: np.ndarray,
+    intrinsics: np.ndarray,
+    dist: np.ndarray,
+    var_pixel: float,
+    var_landmark: float,
+    iterations: int,
+    tol: float,
+) -> tuple[bool, np.ndarray, np.ndarray]:
+    """:meth:`EKF.iterated_update`: ``(ok, x, P)`` (``ok`` False: behind the camera, singular)."""
+    n = pts.shape[0]
+    m = 2 * n
+    x = start.copy()
+    H = np.empty((m, 6))
+    R = np.zeros((m, m))  # block diagonal: pixel covariance of each detection
+    K = np.zeros((6, m))
+    for _ in range(max(1, iterations)):
+        pred, J, J_point, depth = _reprojection_kernel(x, pts, R_rc, t_rc, intrinsics, dist)
+        for i in range(n):
+            if depth[i] <= 1e-6 or not (np.isfinite(pred[i, 0]) and np.isfinite(pred[i, 1])):
+                return False, x0.copy(), P0.copy()
+        C = _pixel_covariance_kernel(J_point, var_pixel, var_landmark)
+        for i in range(n):
+            for a in range(2):
+                H[2 * i + a] = J[i, a]
+                R[2 * i + a, 2 * i : 2 * i + 2] = C[i, a]
+        dx = x - x0
+        _wrap_angles(dx)
+        y = (uv - pred).reshape(m) + H @ dx
+        S = H @ P0 @ H.T + R
+        if not np.all(np.isfinite(S)):
+            return False, x0.copy(), P0.copy()
+        try:
+            K = np.linalg.solve(S, H @ P0).T
+        except Exception:  # singular S
+            return False, x0.copy(), P0.copy()
+        x_new = x0 + K @ y
+        _wrap_angles(x_new)
+        step = x_new - x
+        _wrap_angles(step)
+        x = x_new
+        if np.max(np.abs(step)) < tol:
+            break
+    IKH = np.eye(6) - K @ H
+    P = IKH @ P0 @ IKH.T + K @ R @ K.T
+    return True, x, 0.5 * (P + P.T)
+
+
+@njit(cache=True, error_model="numpy")
+def _landmarks_kernel(
+    x0: np.ndarray,
+    P0: np.ndarray,
+    pts: np.ndarray,
+    uv: np.ndarray,
+    R_rc: np.ndarray,
+    t_rc: np.ndarray,
+    intrinsics: np.ndarray,
+    dist: np.ndarray,
+    var_pixel: float,
+    var_landmark: float,
+    gate: float,
+    iterations: int,
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`EKF.update_landmarks`: ``(accepted, nis, x, P)``."""
+    cam = (R_rc, t_rc, intrinsics, dist)
+    k = pts.shape[0]
+    prior_nis = _nis_kernel(x0, P0, pts, uv, *cam, var_pixel, var_landmark)
+    accepted = np.zeros(k, np.bool_)
+    nis = np.full(k, np.inf)
+    x, P = x0.copy(), P0.copy()
+    for j in np.argsort(prior_nis, kind="mergesort"):  # stable, as numpy's "stable"
+        nis[j] = _nis_kernel(x, P, pts[j : j + 1], uv[j : j + 1], *cam, var_pixel, var_landmark)[0]
+        if not nis[j] <= gate:
+            continue
+        accepted[j] = True
+        ok, x_post, P_post = _iterated_kernel(
+            x0, P0, x, pts[accepted], uv[accepted], *cam, var_pixel, var_landmark, iterations, tol
+        )
+        if not ok:
+            accepted[j] = False
+            continue
+        x, P = x_post, P_post
+    return accepted, nis, x, P
+
+
+def _camera_arrays(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(R_rc, t_rc, (fx, fy, cx, cy), distortion)`` as the kernels take them."""
+    return (
+        np.ascontiguousarray(camera.R_rc, dtype=float),
+        np.ascontiguousarray(camera.t_rc, dtype=float),
+        np.array([camera.fx, camera.fy, camera.cx, camera.cy], float),
+        np.ascontiguousarray(camera.distortion, dtype=float),
+    )
+
+
 def pixel_jacobian(camera: Camera, p_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels of camera-frame points and their Jacobian w.r.t. the camera coordinates.
 
@@ -300,11 +547,7 @@ def reprojection_jacobian(
     """
     pose = np.ascontiguousarray(pose, dtype=float)
     pts = np.ascontiguousarray(np.atleast_2d(np.asarray(points_w, float)))
-    intrinsics = np.array([camera.fx, camera.fy, camera.cx, camera.cy], float)
-    return _reprojection_kernel(
-        pose, pts, np.ascontiguousarray(camera.R_rc, dtype=float),
-        np.ascontiguousarray(camera.t_rc, dtype=float), intrinsics, camera.distortion,
-    )  # fmt: skip
+    return _reprojection_kernel(pose, pts, *_camera_arrays(camera))
 
 
 # ----------------------------------------------------------------------------
@@ -391,6 +634,7 @@ class EKF:
         self.P = config.initial_covariance() if P0 is None else np.array(P0, float)
         sv, sw = config.sigma_velocity, config.sigma_rate
         self.Q_u = np.diag([sv**2] * 3 + [sw**2] * 3)
+        self._camera = _camera_arrays(camera)
 
     # -- prediction -------------------------------------------------------
 
@@ -410,12 +654,28 @@ class EKF:
         """
         if dt <= 0.0:
             return np.eye(6)
-        # compiled: the EKF, the hybrid and its smoother predict ~10^5 short spans per flight
-        x, self.P, F = _predict_kernel(
-            self.x, self.P, np.asarray(u, float), float(dt), self.config.max_step, self.Q_u
+        u = np.ascontiguousarray(u, dtype=float)
+        self.x, self.P, F = _predict_span_kernel(
+            self.x, self.P, u, float(dt), self.config.max_step, self.Q_u
         )
-        x[_ANGLES] = wrap_angle(x[_ANGLES])
-        self.x = x
+        return F
+
+    def propagate(self, velocity: np.ndarray, t0: float, t1: float) -> np.ndarray:
+        """:meth:`predict` over each span of :func:`velocity_segments` ``(velocity, t0, t1)``.
+
+        One compiled call for all the spans (the filter and the smoother
+        propagate between every pair of epochs).
+
+        Returns
+        -------
+        ndarray, shape (6, 6)
+            The transition Jacobian ``F = d x(t1) / d x(t0)`` (the product of
+            the spans'; the identity when there is none).
+        """
+        velocity = np.ascontiguousarray(velocity, dtype=float).reshape(-1, 7)
+        self.x, self.P, F = _propagate_kernel(
+            self.x, self.P, velocity, float(t0), float(t1), self.config.max_step, self.Q_u
+        )
         return F
 
     # -- generic update ---------------------------------------------------
@@ -444,25 +704,16 @@ class EKF:
         -------
         accepted : bool
         nis : float
-            Normalised innovation squared ``y^T S^-1 y``.
+            Normalised innovation squared ``y^T S^-1 y`` (inf when ``S`` is
+            singular, NaN when it or ``y`` is not finite).
         """
-        y = np.atleast_1d(np.asarray(y, float))
-        H = np.atleast_2d(H)
-        S = H @ self.P @ H.T + R
-        try:
-            S_inv_y = np.linalg.solve(S, y)
-        except np.linalg.LinAlgError:
-            return False, math.inf
-        nis = float(y @ S_inv_y)
-        if not math.isfinite(nis) or (gate is not None and nis > gate):
-            return False, nis
-        K = np.linalg.solve(S, H @ self.P).T  # P H^T S^-1 (S, P symmetric)
-        self.x = self.x + K @ y
-        self.x[_ANGLES] = wrap_angle(self.x[_ANGLES])
-        IKH = np.eye(6) - K @ H
-        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form
-        self.P = 0.5 * (self.P + self.P.T)
-        return True, nis
+        y = np.ascontiguousarray(np.atleast_1d(np.asarray(y, float)))
+        H = np.ascontiguousarray(np.atleast_2d(np.asarray(H, float)))
+        R = np.ascontiguousarray(np.broadcast_to(np.asarray(R, float), (len(y), len(y))))
+        ok, nis, self.x, self.P = _update_kernel(
+            self.x, self.P, y, H, R, math.inf if gate is None else float(gate)
+        )
+        return bool(ok), float(nis)
 
     # -- measurement models -----------------------------------------------
 
@@ -484,11 +735,14 @@ class EKF:
         if rows:
             self.update(np.array(ys), np.eye(6)[rows], np.diag(var))
 
+    def _variances(self) -> tuple[float, float]:
+        """Pixel and landmark-coordinate variances."""
+        return self.config.sigma_pixel**2, self.config.sigma_landmark**2
+
     def _pixel_covariance(self, J_point: np.ndarray) -> np.ndarray:
         """``(n, 2, 2)`` pixel covariances: pixel noise plus the landmark error mapped to pixels."""
-        cfg = self.config
-        lm = cfg.sigma_landmark**2 * (J_point @ J_point.transpose(0, 2, 1))
-        return cfg.sigma_pixel**2 * np.eye(2) + lm
+        J_point = np.ascontiguousarray(J_point, dtype=float).reshape(-1, 2, 3)
+        return _pixel_covariance_kernel(J_point, *self._variances())
 
     def iterated_update(
         self,
@@ -513,37 +767,15 @@ class EKF:
             ``None`` if a landmark falls behind the camera or ``S`` is singular.
         """
         cfg = self.config
-        x0 = np.asarray(x0, float)
-        x = x0.copy() if start is None else np.asarray(start, float).copy()
-        n = len(points_w)
-        uv = np.asarray(uv, float)
-        diag = np.arange(n)
-        for _ in range(max(1, cfg.iterations)):
-            pred, J, J_point, depth = reprojection_jacobian(self.camera, x, points_w)
-            if np.any(depth <= 1e-6) or not np.all(np.isfinite(pred)):
-                return None
-            H = J.reshape(2 * n, 6)
-            R = np.zeros((2 * n, 2 * n))
-            # block j of the block diagonal is R[2j:2j+2, 2j:2j+2]
-            R.reshape(n, 2, n, 2)[diag, :, diag, :] = self._pixel_covariance(J_point)
-            dx = x - x0
-            dx[_ANGLES] = wrap_angle(dx[_ANGLES])
-            y = (uv - pred).reshape(-1) + H @ dx
-            S = H @ P0 @ H.T + R
-            try:
-                K = np.linalg.solve(S, H @ P0).T
-            except np.linalg.LinAlgError:
-                return None
-            x_new = x0 + K @ y
-            x_new[_ANGLES] = wrap_angle(x_new[_ANGLES])
-            step = x_new - x
-            step[_ANGLES] = wrap_angle(step[_ANGLES])
-            x = x_new
-            if np.max(np.abs(step)) < cfg.iteration_tol:
-                break
-        IKH = np.eye(6) - K @ H
-        P = IKH @ P0 @ IKH.T + K @ R @ K.T
-        return x, 0.5 * (P + P.T)
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        start = x0 if start is None else np.ascontiguousarray(start, dtype=float)
+        ok, x, P = _iterated_kernel(
+            x0, np.ascontiguousarray(P0, dtype=float), start,
+            np.ascontiguousarray(points_w, dtype=float).reshape(-1, 3),
+            np.ascontiguousarray(uv, dtype=float).reshape(-1, 2),
+            *self._camera, *self._variances(), int(cfg.iterations), float(cfg.iteration_tol),
+        )  # fmt: skip
+        return (x, P) if ok else None
 
     def update_landmarks(
         self, points_w: np.ndarray, uv: np.ndarray
@@ -571,40 +803,15 @@ class EKF:
         nis : ndarray, shape (k,)
             NIS of each detection when it was tested (inf if behind the camera).
         """
-        points_w = np.asarray(points_w, float).reshape(-1, 3)
-        uv = np.asarray(uv, float).reshape(-1, 2)
-        k = len(points_w)
-        x0, P0 = self.x.copy(), self.P.copy()
-        prior_nis = self._nis(points_w, uv, x0, P0)
-        accepted = np.zeros(k, bool)
-        nis = np.full(k, math.inf)
-        x, P = x0, P0
-        for j in np.argsort(prior_nis, kind="stable"):
-            nis[j] = self._nis(points_w[j : j + 1], uv[j : j + 1], x, P)[0]
-            if not nis[j] <= self.config.gate:
-                continue
-            accepted[j] = True
-            post = self.iterated_update(x0, P0, points_w[accepted], uv[accepted], start=x)
-            if post is None:
-                accepted[j] = False
-                continue
-            x, P = post
-        self.x, self.P = x, P
+        cfg = self.config
+        accepted, nis, self.x, self.P = _landmarks_kernel(
+            self.x, self.P,
+            np.ascontiguousarray(points_w, dtype=float).reshape(-1, 3),
+            np.ascontiguousarray(uv, dtype=float).reshape(-1, 2),
+            *self._camera, *self._variances(), float(cfg.gate), int(cfg.iterations),
+            float(cfg.iteration_tol),
+        )  # fmt: skip
         return accepted, nis
-
-    def _nis(
-        self, points_w: np.ndarray, uv: np.ndarray, x: np.ndarray, P: np.ndarray
-    ) -> np.ndarray:
-        """Normalised innovations squared ``(n,)`` of detections at ``(x, P)`` (inf if behind)."""
-        pred, J, J_point, depth = reprojection_jacobian(self.camera, x, points_w)
-        y = np.asarray(uv, float).reshape(-1, 2) - pred
-        S = J @ P @ J.transpose(0, 2, 1) + self._pixel_covariance(J_point)
-        nis = np.full(len(y), math.inf)
-        ok = (depth > 1e-6) & np.all(np.isfinite(y), axis=1)
-        if ok.any():
-            sol = np.linalg.solve(S[ok], y[ok][:, :, None])[:, :, 0]
-            nis[ok] = np.einsum("ij,ij->i", y[ok], sol)
-        return nis
 
     @property
     def healthy(self) -> bool:
@@ -627,18 +834,10 @@ def velocity_segments(
     ``[t_i, t_(i+1))``, the last row until ``t1``; before the first row the
     first row is used.
     """
-    if t1 <= t0 or len(velocity) == 0:
-        return
-    times = velocity[:, 0]
-    k = max(0, int(np.searchsorted(times, t0, side="right")) - 1)
-    t = t0
-    while t < t1:
-        end = times[k + 1] if k + 1 < len(times) else math.inf
-        stop = min(end, t1)
-        if stop > t:
-            yield stop - t, velocity[k, 1:]
-        t = stop
-        k += 1
+    velocity = np.asarray(velocity, float).reshape(-1, 7)
+    rows, dts = _segments_kernel(np.ascontiguousarray(velocity[:, 0]), float(t0), float(t1))
+    for k, dt in zip(rows, dts, strict=True):
+        yield float(dt), velocity[k, 1:]
 
 
 def run_ekf(
@@ -691,8 +890,7 @@ def run_ekf(
         t, frame = float(dataset.frame_t[i]), int(dataset.frame_ids[i])
         _, pts, uv = frame_points(dataset, i)
         if ekf is not None:
-            for dt, u in velocity_segments(dataset.velocity, t_prev, t):
-                ekf.predict(dt, u)
+            ekf.propagate(dataset.velocity, t_prev, t)
             if not ekf.healthy:
                 ekf = None
         t_prev = t

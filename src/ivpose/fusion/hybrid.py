@@ -59,7 +59,6 @@ duplicated here.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -77,32 +76,37 @@ CENTRE_COLUMNS = tuple(f"centre_{ax}" for ax in ("x", "y", "z", "roll", "pitch",
 MIN_SIGMA = 1e-6
 
 
-def _angle_gap(a: float, lo: float, hi: float) -> tuple[float, float]:
-    """Distance (rad) from angle ``a`` to ``[lo, hi]`` modulo 2π, and the nearest point."""
-    if hi - lo >= TWO_PI or bool(angle_contained(lo, hi, a)):
-        return 0.0, a
-    to_lo = abs(float(wrap_angle(lo - a)))
-    to_hi = abs(float(wrap_angle(a - hi)))
-    return (to_lo, lo) if to_lo <= to_hi else (to_hi, hi)
-
-
 def outside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per coordinate, the distance from ``x`` to ``[lo, hi]`` and the projection of ``x``.
 
     Unbounded coordinates (an infinite bound; an angle interval 2π wide or
     more) have distance 0 and are left unchanged. Angles follow the
-    modulo-2π rule and the projection is wrapped to ``[-π, π)``.
+    modulo-2π rule: an angle outside its interval moves to the nearer end;
+    the projection of a bounded angle is wrapped to ``[-π, π)``.
+
+    Parameters
+    ----------
+    x, lo, hi : ndarray, shape (..., 6)
+        Poses and boxes, broadcast together (one call for a whole flight).
+
+    Returns
+    -------
+    gap, proj : ndarray, shape (..., 6)
     """
-    gap = np.zeros(6)
-    proj = np.asarray(x, float).copy()
-    for k in range(3):
-        if math.isfinite(lo[k]) and math.isfinite(hi[k]):
-            proj[k] = min(max(proj[k], lo[k]), hi[k])
-            gap[k] = abs(proj[k] - x[k])
-    for k in range(3, 6):
-        if math.isfinite(lo[k]) and math.isfinite(hi[k]):
-            gap[k], p = _angle_gap(float(x[k]), float(lo[k]), float(hi[k]))
-            proj[k] = float(wrap_angle(p))
+    x, lo, hi = np.broadcast_arrays(*(np.asarray(v, float) for v in (x, lo, hi)))
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    with np.errstate(invalid="ignore"):
+        p = np.minimum(np.maximum(x[..., :3], lo[..., :3]), hi[..., :3])
+        pos_gap = np.abs(p - x[..., :3])
+        a, a_lo, a_hi = x[..., 3:], lo[..., 3:], hi[..., 3:]
+        free = (a_hi - a_lo >= TWO_PI) | angle_contained(a_lo, a_hi, a)
+        to_lo = np.abs(wrap_angle(a_lo - a))
+        to_hi = np.abs(wrap_angle(a - a_hi))
+        nearer_lo = to_lo <= to_hi
+        ang_gap = np.where(free, 0.0, np.where(nearer_lo, to_lo, to_hi))
+        q = wrap_angle(np.where(free, a, np.where(nearer_lo, a_lo, a_hi)))
+    gap = np.where(bounded, np.concatenate([pos_gap, ang_gap], axis=-1), 0.0)
+    proj = np.where(bounded, np.concatenate([p, q], axis=-1), x)
     return gap, proj
 
 
@@ -283,42 +287,50 @@ def run_hybrid(
     filt = run_ekf(ds, cfg, after_frame=hook)
     track = _Track(ds, hook.states, filt, smooth)
     between = _predict_states(track, set_epochs, frame_index)
-    out: list[Epoch] = []
+    # the reported states, confronted with their hulls in one vectorised call
+    rows: list[tuple[int, int, tuple[np.ndarray, np.ndarray] | None]] = []
     last = -1  # index of the latest frame at or before the epoch
     for n, e in enumerate(set_epochs):  # in time order (run_flight's order)
-        new = copy.copy(e)
-        new.extra = dict(e.extra)
         if e.kind == "image":
             last = frame_index[int(e.frame)]
-        if not (e.ok and e.lo is not None):
-            out.append(new)
-            continue
-        lo, hi = np.asarray(e.lo, float), np.asarray(e.hi, float)
-        suspect = last in hook.suspect
-        if e.kind == "image":
-            state = track.at_frame(last)
-            new.extra["hybrid_reinit"] = int(filt[last].extra.get("hybrid_reinit", 0))
-        else:
-            state = between.get(n)
-        x, projected, conflict = None, 0, 0
-        if state is not None:
-            x = state[0]
-            gap, proj = outside(x, lo, hi)
-            sd = np.sqrt(np.clip(np.diag(state[1]), 0.0, None))
-            if suspect or not np.any(gap > 0.0):
-                pass
-            elif np.any(gap > n_sigma * sd):
-                conflict = 1
+        if e.ok and e.lo is not None:
+            rows.append((n, last, track.at_frame(last) if e.kind == "image" else between.get(n)))
+    with_state = [r for r in rows if r[2] is not None]
+    verdict: dict[int, tuple[np.ndarray, int, int]] = {}  # position -> (x, projected, conflict)
+    if with_state:
+        x = np.array([s[0] for _, _, s in with_state], float)
+        sd = np.sqrt(np.clip(np.array([np.diag(s[1]) for _, _, s in with_state]), 0.0, None))
+        lo = np.array([set_epochs[n].lo for n, _, _ in with_state], float)
+        hi = np.array([set_epochs[n].hi for n, _, _ in with_state], float)
+        gap, proj = outside(x, lo, hi)
+        moved = np.any(gap > 0.0, axis=1)
+        far = np.any(gap > n_sigma * sd, axis=1)
+        for k, (n, i, _) in enumerate(with_state):
+            if i in hook.suspect or not moved[k]:
+                verdict[n] = (x[k], 0, 0)
+            elif far[k]:
+                verdict[n] = (x[k], 0, 1)
             else:
-                x, projected = proj, 1
+                verdict[n] = (proj[k], 1, 0)
+    frame_of = {n: i for n, i, _ in rows}
+    out: list[Epoch] = []
+    for n, e in enumerate(set_epochs):
+        new = copy.copy(e)
+        new.extra = dict(e.extra)
+        out.append(new)
+        if n not in frame_of:
+            continue
+        i = frame_of[n]
+        if e.kind == "image":
+            new.extra["hybrid_reinit"] = int(filt[i].extra.get("hybrid_reinit", 0))
+        est, projected, conflict = verdict.get(n, (None, 0, 0))
         new.extra["hybrid_projected"] = projected
         new.extra["hybrid_conflict"] = conflict
-        new.extra["hybrid_suspect"] = int(suspect)
+        new.extra["hybrid_suspect"] = int(i in hook.suspect)
         if e.estimate is not None:
             new.extra.update(zip(CENTRE_COLUMNS, map(float, e.estimate), strict=True))
-        if x is not None and np.all(np.isfinite(x)):
-            new.estimate = x
-        out.append(new)
+        if est is not None and np.all(np.isfinite(est)):
+            new.estimate = est
     return out
 
 

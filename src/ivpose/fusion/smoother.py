@@ -23,7 +23,11 @@ of the previous one.
 
 Why by hand: ``filterpy``'s ``rts_smoother`` takes one constant linear ``F``
 and ``Q`` for every step; here each step's ``F`` and ``Q`` come from the
-non-linear kinematics over that step's velocity rows, and angles wrap.
+non-linear kinematics over that step's velocity rows, and angles wrap. The
+backward passes are compiled with Numba (``_rts_kernel``, ``_between_kernel``:
+a whole chain per call, each step's prediction by the filter's own compiled
+propagation), since per-step Python on 6x6 matrices cost far more than the
+arithmetic over the ~4,000 epochs of a flight.
 """
 
 from __future__ import annotations
@@ -32,14 +36,19 @@ import copy
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
-from ivpose.baselines.ekf import EKF, EKFConfig, run_ekf, velocity_segments
-from ivpose.model.angles import wrap_angle
+from ivpose.baselines.ekf import (
+    EKF,
+    EKFConfig,
+    _propagate_kernel,
+    _wrap_angles,
+    run_ekf,
+)
 from ivpose.model.covariance import covariance_columns
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
 
-_ANGLES = slice(3, 6)
 _AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
@@ -68,22 +77,91 @@ def propagate(ekf: EKF, velocity: np.ndarray, t0: float, t1: float) -> tuple[EKF
         The predicted filter and ``F = d x(t1) / d x(t0)``, shape ``(6, 6)``.
     """
     f = snapshot(ekf)
-    F = np.eye(6)
-    for dt, u in velocity_segments(velocity, t0, t1):
-        F = f.predict(dt, u) @ F
-    return f, F
+    return f, f.propagate(velocity, t0, t1)
 
 
-def _difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a - b`` with the angle components wrapped to ``[-pi, pi)``."""
-    d = np.asarray(a, float) - np.asarray(b, float)
-    d[_ANGLES] = wrap_angle(d[_ANGLES])
-    return d
+@njit(cache=True, error_model="numpy")
+def _gain_kernel(P: np.ndarray, P_pred: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """:func:`smoothing_gain`."""
+    return np.linalg.solve(P_pred, F @ P).T
+
+
+@njit(cache=True, error_model="numpy")
+def _correct_kernel(
+    x: np.ndarray,
+    P: np.ndarray,
+    x_pred: np.ndarray,
+    P_pred: np.ndarray,
+    F: np.ndarray,
+    x_next: np.ndarray,
+    P_next: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`correct` on arrays."""
+    C = _gain_kernel(P, P_pred, F)
+    d = x_next - x_pred
+    _wrap_angles(d)
+    x_s = x + C @ d
+    _wrap_angles(x_s)
+    P_s = P + C @ (P_next - P_pred) @ C.T
+    return x_s, 0.5 * (P_s + P_s.T)
+
+
+@njit(cache=True, error_model="numpy")
+def _rts_kernel(
+    times: np.ndarray,
+    xs: np.ndarray,
+    Ps: np.ndarray,
+    velocity: np.ndarray,
+    max_steps: np.ndarray,
+    Q_us: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rts_smooth` on arrays (state ``k``'s own ``max_step`` and ``Q_u``)."""
+    n = xs.shape[0]
+    out_x, out_P = xs.copy(), Ps.copy()
+    for k in range(n - 2, -1, -1):
+        x_pred, P_pred, F = _propagate_kernel(
+            xs[k], Ps[k], velocity, times[k], times[k + 1], max_steps[k], Q_us[k]
+        )
+        out_x[k], out_P[k] = _correct_kernel(
+            xs[k], Ps[k], x_pred, P_pred, F, out_x[k + 1], out_P[k + 1]
+        )
+    return out_x, out_P
+
+
+@njit(cache=True, error_model="numpy")
+def _between_kernel(
+    x: np.ndarray,
+    P: np.ndarray,
+    t0: float,
+    nodes: np.ndarray,
+    velocity: np.ndarray,
+    max_step: float,
+    Q_u: np.ndarray,
+    smooth: bool,
+    x_after: np.ndarray,
+    P_after: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`states_between` on arrays (``nodes`` ends with ``t1`` when ``smooth``)."""
+    m = nodes.shape[0]
+    xs, Ps, Fs = np.empty((m, 6)), np.empty((m, 6, 6)), np.empty((m, 6, 6))
+    t = t0
+    for k in range(m):
+        x, P, F = _propagate_kernel(x, P, velocity, t, nodes[k], max_step, Q_u)
+        xs[k], Ps[k], Fs[k] = x, P, F
+        t = nodes[k]
+    if not smooth:
+        return xs, Ps
+    out_x, out_P = np.empty((m - 1, 6)), np.empty((m - 1, 6, 6))
+    x_s, P_s = x_after, P_after
+    for k in range(m - 2, -1, -1):
+        x_s, P_s = _correct_kernel(xs[k], Ps[k], xs[k + 1], Ps[k + 1], Fs[k + 1], x_s, P_s)
+        out_x[k], out_P[k] = x_s, P_s
+    return out_x, out_P
 
 
 def smoothing_gain(state: EKF, predicted: EKF, F: np.ndarray) -> np.ndarray:
     """``C = P F^T (P^-)^{-1}`` (``P^-`` symmetric positive definite)."""
-    return np.linalg.solve(predicted.P, F @ state.P).T
+    return _gain_kernel(*(np.ascontiguousarray(a, dtype=float) for a in (state.P, predicted.P, F)))
 
 
 def correct(
@@ -102,11 +180,8 @@ def correct(
     x_next, P_next : ndarray
         The smoothed state and covariance at the next time.
     """
-    C = smoothing_gain(state, predicted, F)
-    x = state.x + C @ _difference(x_next, predicted.x)
-    x[_ANGLES] = wrap_angle(x[_ANGLES])
-    P = state.P + C @ (P_next - predicted.P) @ C.T
-    return x, 0.5 * (P + P.T)
+    arrays = (state.x, state.P, predicted.x, predicted.P, F, x_next, P_next)
+    return _correct_kernel(*(np.ascontiguousarray(a, dtype=float) for a in arrays))
 
 
 def rts_smooth(
@@ -131,15 +206,17 @@ def rts_smooth(
         The smoothed state and covariance at each time; the last one is the
         filter's.
     """
-    n = len(states)
-    if n == 0:
+    if len(states) == 0:
         return []
-    out: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0), np.empty(0))] * n
-    out[-1] = (states[-1].x.copy(), states[-1].P.copy())
-    for k in range(n - 2, -1, -1):
-        predicted, F = propagate(states[k], velocity, float(times[k]), float(times[k + 1]))
-        out[k] = correct(states[k], predicted, F, *out[k + 1])
-    return out
+    xs, Ps = _rts_kernel(
+        np.asarray(times, float),
+        np.array([s.x for s in states], float),
+        np.array([s.P for s in states], float),
+        np.ascontiguousarray(velocity, dtype=float).reshape(-1, 7),
+        np.array([s.config.max_step for s in states], float),
+        np.array([s.Q_u for s in states], float),
+    )
+    return list(zip(xs, Ps, strict=True))
 
 
 def states_between(
@@ -175,22 +252,15 @@ def states_between(
     list of (x, P)
         One per time.
     """
-    nodes: list[EKF] = []
-    jacobians: list[np.ndarray] = []  # F of the span ending at each node
-    f, t = state, float(t0)
-    for tn in [*map(float, times), *([] if after is None else [float(after[0])])]:
-        f, F = propagate(f, velocity, t, tn)
-        nodes.append(f)
-        jacobians.append(F)
-        t = tn
-    if after is None:
-        return [(n.x, n.P) for n in nodes]
-    x_s, P_s = after[1], after[2]
-    out: list[tuple[np.ndarray, np.ndarray]] = []
-    for k in range(len(times) - 1, -1, -1):
-        x_s, P_s = correct(nodes[k], nodes[k + 1], jacobians[k + 1], x_s, P_s)
-        out.append((x_s, P_s))
-    return out[::-1]
+    nodes = [*map(float, times), *([] if after is None else [float(after[0])])]
+    x_after, P_after = (np.zeros(6), np.zeros((6, 6))) if after is None else after[1:]
+    xs, Ps = _between_kernel(
+        state.x, state.P, float(t0), np.array(nodes, float),
+        np.ascontiguousarray(velocity, dtype=float).reshape(-1, 7),
+        float(state.config.max_step), state.Q_u, after is not None,
+        np.ascontiguousarray(x_after, dtype=float), np.ascontiguousarray(P_after, dtype=float),
+    )  # fmt: skip
+    return list(zip(xs, Ps, strict=True))
 
 
 def filter_chains(states: dict[int, EKF], filt: Sequence[Epoch]) -> list[list[int]]:
