@@ -123,20 +123,99 @@ def kinematics(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     )
 
 
+# The kernels below write small products out by loops and entry by entry: for
+# 3x3 to 12x12 matrices, Numba's ``@`` (one BLAS call each), its literal
+# arrays and the temporaries of array expressions cost several times the
+# arithmetic itself, and they run ~10^5 times per flight.
+
+
+@njit(cache=True)
+def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` by loops."""
+    n, m = A.shape
+    p = B.shape[1]
+    out = np.zeros((n, p))
+    for i in range(n):
+        for k in range(m):
+            a = A[i, k]
+            for j in range(p):
+                out[i, j] += a * B[k, j]
+    return out
+
+
+@njit(cache=True)
+def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B.T`` by loops."""
+    n, m = A.shape
+    p = B.shape[0]
+    out = np.empty((n, p))
+    for i in range(n):
+        for j in range(p):
+            s = 0.0
+            for k in range(m):
+                s += A[i, k] * B[j, k]
+            out[i, j] = s
+    return out
+
+
+@njit(cache=True)
+def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``A @ v`` by loops."""
+    n, m = A.shape
+    out = np.empty(n)
+    for i in range(n):
+        s = 0.0
+        for k in range(m):
+            s += A[i, k] * v[k]
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def _sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``A P A^T``."""
+    return _mm_t(_mm(A, P), A)
+
+
+@njit(cache=True)
+def _right_rx(M: np.ndarray, cr: float, sr: float, derivative: bool) -> np.ndarray:
+    """``M Rx(roll)`` (or ``M dRx/droll``) for a 3x3 ``M``, with ``cr, sr = cos, sin(roll)``."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        if derivative:  # dRx = [[0, 0, 0], [0, -sr, -cr], [0, cr, -sr]]
+            out[i, 0] = 0.0
+            out[i, 1] = M[i, 2] * cr - M[i, 1] * sr
+            out[i, 2] = -M[i, 1] * cr - M[i, 2] * sr
+        else:  # Rx = [[1, 0, 0], [0, cr, -sr], [0, sr, cr]]
+            out[i, 0] = M[i, 0]
+            out[i, 1] = M[i, 1] * cr + M[i, 2] * sr
+            out[i, 2] = M[i, 2] * cr - M[i, 1] * sr
+    return out
+
+
 @njit(cache=True)
 def _rotations_kernel(roll: float, pitch: float, yaw: float) -> tuple[np.ndarray, ...]:
     """``R_wr = Rz(yaw) Ry(pitch) Rx(roll)`` and its partial derivatives w.r.t. the three angles."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    drx = np.array([[0.0, 0.0, 0.0], [0.0, -sr, -cr], [0.0, cr, -sr]])
-    dry = np.array([[-sp, 0.0, cp], [0.0, 0.0, 0.0], [-cp, 0.0, -sp]])
-    drz = np.array([[-sy, -cy, 0.0], [cy, -sy, 0.0], [0.0, 0.0, 0.0]])
-    rzy = rz @ ry
-    return rzy @ rx, rzy @ drx, rz @ dry @ rx, drz @ ry @ rx
+    zy = np.empty((3, 3))  # Rz Ry
+    zy[0, 0], zy[0, 1], zy[0, 2] = cy * cp, -sy, cy * sp
+    zy[1, 0], zy[1, 1], zy[1, 2] = sy * cp, cy, sy * sp
+    zy[2, 0], zy[2, 1], zy[2, 2] = -sp, 0.0, cp
+    z_dy = np.empty((3, 3))  # Rz dRy/dpitch
+    z_dy[0, 0], z_dy[0, 1], z_dy[0, 2] = -cy * sp, 0.0, cy * cp
+    z_dy[1, 0], z_dy[1, 1], z_dy[1, 2] = -sy * sp, 0.0, sy * cp
+    z_dy[2, 0], z_dy[2, 1], z_dy[2, 2] = -cp, 0.0, -sp
+    dz_y = np.zeros((3, 3))  # dRz/dyaw Ry
+    dz_y[0, 0], dz_y[0, 1], dz_y[0, 2] = -sy * cp, -cy, -sy * sp
+    dz_y[1, 0], dz_y[1, 1], dz_y[1, 2] = cy * cp, -sy, cy * sp
+    return (
+        _right_rx(zy, cr, sr, False),
+        _right_rx(zy, cr, sr, True),
+        _right_rx(z_dy, cr, sr, False),
+        _right_rx(dz_y, cr, sr, False),
+    )
 
 
 @njit(cache=True)
@@ -145,23 +224,27 @@ def _kinematics_kernel(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.nda
     cr, sr = math.cos(x[3]), math.sin(x[3])
     cp, sp, tp = math.cos(x[4]), math.sin(x[4]), math.tan(x[4])
     R, dRr, dRp, dRy = _rotations_kernel(x[3], x[4], x[5])
-    v = u[:3].copy()
-    E = np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
     q = u[4] * sr + u[5] * cr
     dq = u[4] * cr - u[5] * sr
     A = np.zeros((6, 6))
-    A[0:3, 3] = dRr @ v
-    A[0:3, 4] = dRp @ v
-    A[0:3, 5] = dRy @ v
+    G = np.zeros((6, 6))
+    f = np.empty(6)
+    for i in range(3):
+        A[i, 3] = dRr[i, 0] * u[0] + dRr[i, 1] * u[1] + dRr[i, 2] * u[2]
+        A[i, 4] = dRp[i, 0] * u[0] + dRp[i, 1] * u[1] + dRp[i, 2] * u[2]
+        A[i, 5] = dRy[i, 0] * u[0] + dRy[i, 1] * u[1] + dRy[i, 2] * u[2]
+        f[i] = R[i, 0] * u[0] + R[i, 1] * u[1] + R[i, 2] * u[2]
+        for j in range(3):
+            G[i, j] = R[i, j]
     A[3, 3], A[3, 4] = tp * dq, q / cp**2
     A[4, 3] = -q
     A[5, 3], A[5, 4] = dq / cp, q * sp / cp**2
-    G = np.zeros((6, 6))
-    G[0:3, 0:3] = R
-    G[3:6, 3:6] = E
-    f = np.empty(6)
-    f[0:3] = R @ v
-    f[3:6] = E @ u[3:].copy()
+    # E(roll, pitch) = [[1, sr tp, cr tp], [0, cr, -sr], [0, sr / cp, cr / cp]]
+    G[3, 3], G[3, 4], G[3, 5] = 1.0, sr * tp, cr * tp
+    G[4, 3], G[4, 4], G[4, 5] = 0.0, cr, -sr
+    G[5, 3], G[5, 4], G[5, 5] = 0.0, sr / cp, cr / cp
+    for i in range(3, 6):
+        f[i] = G[i, 3] * u[3] + G[i, 4] * u[4] + G[i, 5] * u[5]
     return f, A, G
 
 
@@ -172,21 +255,34 @@ def _predict_kernel(
     """State (angles not wrapped), covariance and ``F`` after :meth:`EKF.predict`'s sub-steps."""
     n = max(1, math.ceil(dt / max_step - 1e-9))
     h = dt / n
-    eye = np.eye(6)
+    half = 0.5 * h
     F = np.eye(6)
     gamma = np.zeros((6, 6))
     x = x.copy()
+    x_mid = np.empty(6)
+    M = np.empty((6, 6))
     for _ in range(n):
         f0, A0, G0 = _kinematics_kernel(x, u)
-        f_mid, A1, G1 = _kinematics_kernel(x + 0.5 * h * f0, u)
-        # exact Jacobians of the midpoint step x + h f(x + h/2 f(x, u), u)
-        Fk = eye + h * (A1 @ (eye + 0.5 * h * A0))
-        Gk = h * (G1 + 0.5 * h * (A1 @ G0))
+        for i in range(6):
+            x_mid[i] = x[i] + half * f0[i]
+        f_mid, A1, G1 = _kinematics_kernel(x_mid, u)
+        # exact Jacobians of the midpoint step x + h f(x + h/2 f(x, u), u):
+        # Fk = I + h A1 (I + h/2 A0), Gk = h (G1 + h/2 A1 G0)
+        for i in range(6):
+            for j in range(6):
+                M[i, j] = (1.0 if i == j else 0.0) + half * A0[i, j]
+        Fk = _mm(A1, M)
+        Gk = _mm(A1, G0)
+        for i in range(6):
+            for j in range(6):
+                Fk[i, j] = (1.0 if i == j else 0.0) + h * Fk[i, j]
+                Gk[i, j] = h * (G1[i, j] + half * Gk[i, j])
         # an input error constant over the span accumulates as Fk gamma + Gk
-        gamma = Fk @ gamma + Gk
-        F = Fk @ F
-        x = x + h * f_mid
-    P = F @ P @ F.T + gamma @ Q_u @ gamma.T
+        gamma = _mm(Fk, gamma) + Gk
+        F = _mm(Fk, F)
+        for i in range(6):
+            x[i] += h * f_mid[i]
+    P = _sandwich(F, P) + _sandwich(gamma, Q_u)
     return x, 0.5 * (P + P.T), F
 
 
@@ -304,21 +400,24 @@ def _reprojection_kernel(
     """:func:`reprojection_jacobian`, compiled (``intrinsics = (fx, fy, cx, cy)``)."""
     R, dRr, dRp, dRy = _rotations_kernel(pose[3], pose[4], pose[5])
     n = pts.shape[0]
-    d = pts - pose[:3]  # (n, 3)
-    p_c = (d @ R - t_rc) @ R_rc  # R_cr (R^T d - t_rc)
+    d = np.empty((n, 3))
+    for i in range(n):
+        for a in range(3):
+            d[i, a] = pts[i, a] - pose[a]
+    p_c = _mm(_mm(d, R) - t_rc, R_rc)  # R_cr (R^T d - t_rc)
     uv, J_c = _pixel_kernel(p_c, intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3], dist)
-    M = np.ascontiguousarray(R_rc.T) @ np.ascontiguousarray(R.T)  # d p_c / d p_w
+    M = _mm(R_rc.T, R.T)  # d p_c / d p_w
     J_pose = np.empty((n, 2, 6))
     J_point = np.empty((n, 2, 3))
     dpc = np.empty((3, 6))
     dpc[:, 0:3] = -M
     for i in range(n):
-        dpc[:, 3] = (d[i] @ dRr) @ R_rc  # R_cr dR^T d
-        dpc[:, 4] = (d[i] @ dRp) @ R_rc
-        dpc[:, 5] = (d[i] @ dRy) @ R_rc
-        J = np.ascontiguousarray(J_c[i])
-        J_pose[i] = J @ dpc
-        J_point[i] = J @ M
+        for col, dR in ((3, dRr), (4, dRp), (5, dRy)):
+            w = _mv(dR.T, d[i])  # d^T dR
+            for c in range(3):  # R_cr dR^T d
+                dpc[c, col] = w[0] * R_rc[0, c] + w[1] * R_rc[1, c] + w[2] * R_rc[2, c]
+        J_pose[i] = _mm(J_c[i], dpc)
+        J_point[i] = _mm(J_c[i], M)
     return uv, J_pose, J_point, p_c[:, 2].copy()
 
 
@@ -383,11 +482,24 @@ def _nis_kernel(
         y = uv[i] - pred[i]
         if not (depth[i] > 1e-6 and np.isfinite(y[0]) and np.isfinite(y[1])):
             continue
-        Ji = np.ascontiguousarray(J[i])
-        S = Ji @ P @ Ji.T + C[i]
-        sol = np.linalg.solve(S, y)
-        nis[i] = y[0] * sol[0] + y[1] * sol[1]
+        S = _sandwich(J[i], P) + C[i]
+        nis[i] = _quadratic_2x2(S, y)
     return nis
+
+
+@njit(cache=True, error_model="numpy")
+def _quadratic_2x2(S: np.ndarray, y: np.ndarray) -> float:
+    """``y^T S^-1 y`` for a 2x2 ``S`` (Gaussian elimination, partial pivoting; inf if singular)."""
+    i, j = (0, 1) if abs(S[0, 0]) >= abs(S[1, 0]) else (1, 0)
+    if S[i, 0] == 0.0:
+        return np.inf
+    m = S[j, 0] / S[i, 0]
+    u = S[j, 1] - m * S[i, 1]
+    if u == 0.0:
+        return np.inf
+    s1 = (y[j] - m * y[i]) / u
+    s0 = (y[i] - S[i, 1] * s1) / S[i, 0]
+    return y[0] * s0 + y[1] * s1
 
 
 @njit(cache=True, error_model="numpy")
@@ -425,23 +537,24 @@ def _iterated_kernel(
                 R[2 * i + a, 2 * i : 2 * i + 2] = C[i, a]
         dx = x - x0
         _wrap_angles(dx)
-        y = (uv - pred).reshape(m) + H @ dx
-        S = H @ P0 @ H.T + R
+        y = (uv - pred).reshape(m) + _mv(H, dx)
+        HP = _mm(H, P0)
+        S = _mm_t(HP, H) + R
         if not np.all(np.isfinite(S)):
             return False, x0.copy(), P0.copy()
         try:
-            K = np.linalg.solve(S, H @ P0).T
+            K = np.linalg.solve(S, HP).T
         except Exception:  # singular S
             return False, x0.copy(), P0.copy()
-        x_new = x0 + K @ y
+        x_new = x0 + _mv(K, y)
         _wrap_angles(x_new)
         step = x_new - x
         _wrap_angles(step)
         x = x_new
         if np.max(np.abs(step)) < tol:
             break
-    IKH = np.eye(6) - K @ H
-    P = IKH @ P0 @ IKH.T + K @ R @ K.T
+    IKH = np.eye(6) - _mm(K, H)
+    P = _sandwich(IKH, P0) + _sandwich(K, R)
     return True, x, 0.5 * (P + P.T)
 
 
