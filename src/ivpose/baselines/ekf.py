@@ -462,6 +462,39 @@ def _update_kernel(
 
 
 @njit(cache=True, error_model="numpy")
+def _sensors_kernel(
+    x: np.ndarray, P: np.ndarray, values: np.ndarray, used: np.ndarray, var: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`EKF.update_sensors`: rows ``z, roll, pitch`` (where ``used``) of one update."""
+    m = int(used.sum())
+    y = np.empty(m)
+    H = np.zeros((m, 6))
+    R = np.zeros((m, m))
+    r = 0
+    for k in range(3):
+        if used[k]:
+            d = values[k] - x[2 + k]
+            y[r] = d if k == 0 else _wrap(d)  # z, then the angles roll and pitch
+            H[r, 2 + k] = 1.0
+            R[r, r] = var[k]
+            r += 1
+    _, _, x, P = _update_kernel(x, P, y, H, R, np.inf)
+    return x, P
+
+
+@njit(cache=True)
+def _healthy_kernel(x: np.ndarray, P: np.ndarray) -> bool:
+    """:attr:`EKF.healthy`."""
+    for i in range(6):
+        if not (np.isfinite(x[i]) and P[i, i] > 0.0):
+            return False
+        for j in range(6):
+            if not np.isfinite(P[i, j]):
+                return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def _nis_kernel(
     x: np.ndarray,
     P: np.ndarray,
@@ -835,18 +868,12 @@ class EKF:
     ) -> None:
         """Linear update with measured altitude, roll and pitch (any may be ``None``)."""
         cfg = self.config
-        rows, ys, var = [], [], []
-        if z is not None:
-            rows.append(2)
-            ys.append(z - self.x[2])
-            var.append(cfg.sigma_altitude**2)
-        for k, meas in ((3, roll), (4, pitch)):
-            if meas is not None:
-                rows.append(k)
-                ys.append(float(wrap_angle(meas - self.x[k])))
-                var.append(cfg.sigma_attitude**2)
-        if rows:
-            self.update(np.array(ys), np.eye(6)[rows], np.diag(var))
+        meas = (z, roll, pitch)
+        used = np.array([m is not None for m in meas])
+        if used.any():
+            values = np.array([math.nan if m is None else float(m) for m in meas])
+            var = np.array([cfg.sigma_altitude**2, cfg.sigma_attitude**2, cfg.sigma_attitude**2])
+            self.x, self.P = _sensors_kernel(self.x, self.P, values, used, var)
 
     def _variances(self) -> tuple[float, float]:
         """Pixel and landmark-coordinate variances."""
@@ -929,8 +956,7 @@ class EKF:
     @property
     def healthy(self) -> bool:
         """Finite state and covariance with a positive diagonal."""
-        finite = np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P))
-        return bool(finite and np.all(np.diag(self.P) > 0.0))
+        return bool(_healthy_kernel(self.x, self.P))
 
 
 # ----------------------------------------------------------------------------

@@ -93,7 +93,9 @@ def outside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
     -------
     gap, proj : ndarray, shape (..., 6)
     """
-    x, lo, hi = np.broadcast_arrays(*(np.asarray(v, float) for v in (x, lo, hi)))
+    x, lo, hi = (np.asarray(v, float) for v in (x, lo, hi))
+    if not x.shape == lo.shape == hi.shape:
+        x, lo, hi = np.broadcast_arrays(x, lo, hi)
     bounded = np.isfinite(lo) & np.isfinite(hi)
     with np.errstate(invalid="ignore"):
         p = np.minimum(np.maximum(x[..., :3], lo[..., :3]), hi[..., :3])
@@ -179,6 +181,8 @@ class DomainConstraint:
                 if _bounded(lo, hi):
                     ekf = _from_domain(self.camera, self.config, lo, hi)
                     info["hybrid_reinit"] = 1
+            elif np.all((lo <= ekf.x) & (ekf.x <= hi)):
+                pass  # inside without turning the angles: no gap (a shortcut of outside)
             else:
                 gap, proj = outside(ekf.x, lo, hi)
                 sd = np.sqrt(np.clip(np.diag(ekf.P), 0.0, None))
@@ -299,7 +303,8 @@ def run_hybrid(
     verdict: dict[int, tuple[np.ndarray, int, int]] = {}  # position -> (x, projected, conflict)
     if with_state:
         x = np.array([s[0] for _, _, s in with_state], float)
-        sd = np.sqrt(np.clip(np.array([np.diag(s[1]) for _, _, s in with_state]), 0.0, None))
+        P = np.array([s[1] for _, _, s in with_state], float)
+        sd = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
         lo = np.array([set_epochs[n].lo for n, _, _ in with_state], float)
         hi = np.array([set_epochs[n].hi for n, _, _ in with_state], float)
         gap, proj = outside(x, lo, hi)
