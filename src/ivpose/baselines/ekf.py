@@ -318,11 +318,13 @@ def _segments_kernel(times: np.ndarray, t0: float, t1: float) -> tuple[np.ndarra
     if not t1 > t0 or n == 0:
         return np.empty(0, np.int64), np.empty(0)
     k = max(0, np.searchsorted(times, t0, side="right") - 1)
-    rows = np.empty(n - k, np.int64)
-    dts = np.empty(n - k)
+    # rows visited: k, then rows starting before t1
+    size = min(n - k, max(1, np.searchsorted(times, t1, side="right") - k + 1))
+    rows = np.empty(size, np.int64)
+    dts = np.empty(size)
     m = 0
     t = t0
-    while t < t1:  # at most n - k turns: the last row holds until t1
+    while t < t1:
         end = times[k + 1] if k + 1 < n else math.inf
         stop = min(end, t1)
         if stop > t:
@@ -411,13 +413,20 @@ def _reprojection_kernel(
     J_point = np.empty((n, 2, 3))
     dpc = np.empty((3, 6))
     dpc[:, 0:3] = -M
+    w = np.empty(3)
     for i in range(n):
         for col, dR in ((3, dRr), (4, dRp), (5, dRy)):
-            w = _mv(dR.T, d[i])  # d^T dR
+            for b in range(3):  # d^T dR
+                w[b] = d[i, 0] * dR[0, b] + d[i, 1] * dR[1, b] + d[i, 2] * dR[2, b]
             for c in range(3):  # R_cr dR^T d
                 dpc[c, col] = w[0] * R_rc[0, c] + w[1] * R_rc[1, c] + w[2] * R_rc[2, c]
-        J_pose[i] = _mm(J_c[i], dpc)
-        J_point[i] = _mm(J_c[i], M)
+        for r in range(2):  # J_c[i] @ dpc and J_c[i] @ M
+            for j in range(6):
+                J_pose[i, r, j] = J_c[i, r, 0] * dpc[0, j] + J_c[i, r, 1] * dpc[1, j]
+                J_pose[i, r, j] += J_c[i, r, 2] * dpc[2, j]
+            for j in range(3):
+                J_point[i, r, j] = J_c[i, r, 0] * M[0, j] + J_c[i, r, 1] * M[1, j]
+                J_point[i, r, j] += J_c[i, r, 2] * M[2, j]
     return uv, J_pose, J_point, p_c[:, 2].copy()
 
 
