@@ -159,6 +159,32 @@ def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def _mm6(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for 6x6 matrices (fixed trip counts: unrolled by the compiler)."""
+    out = np.zeros((6, 6))
+    for i in range(6):
+        for k in range(6):
+            a = A[i, k]
+            for j in range(6):
+                out[i, j] += a * B[k, j]
+    return out
+
+
+@njit(cache=True)
+def _sandwich6(A: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``A P A^T`` for 6x6 matrices."""
+    AP = _mm6(A, P)
+    out = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            s = 0.0
+            for k in range(6):
+                s += AP[i, k] * A[j, k]
+            out[i, j] = s
+    return out
+
+
+@njit(cache=True)
 def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``A @ v`` by loops."""
     n, m = A.shape
@@ -271,18 +297,21 @@ def _predict_kernel(
         for i in range(6):
             for j in range(6):
                 M[i, j] = (1.0 if i == j else 0.0) + half * A0[i, j]
-        Fk = _mm(A1, M)
-        Gk = _mm(A1, G0)
+        Fk = _mm6(A1, M)
+        Gk = _mm6(A1, G0)
         for i in range(6):
             for j in range(6):
                 Fk[i, j] = (1.0 if i == j else 0.0) + h * Fk[i, j]
                 Gk[i, j] = h * (G1[i, j] + half * Gk[i, j])
         # an input error constant over the span accumulates as Fk gamma + Gk
-        gamma = _mm(Fk, gamma) + Gk
-        F = _mm(Fk, F)
+        gamma = _mm6(Fk, gamma)
+        for i in range(6):
+            for j in range(6):
+                gamma[i, j] += Gk[i, j]
+        F = _mm6(Fk, F)
         for i in range(6):
             x[i] += h * f_mid[i]
-    P = _sandwich(F, P) + _sandwich(gamma, Q_u)
+    P = _sandwich6(F, P) + _sandwich6(gamma, Q_u)
     return x, 0.5 * (P + P.T), F
 
 
@@ -353,7 +382,7 @@ def _propagate_kernel(
     for m in range(rows.shape[0]):
         u = np.ascontiguousarray(velocity[rows[m], 1:])
         x, P, F_span = _predict_span_kernel(x, P, u, dts[m], max_step, Q_u)
-        F = F_span @ F
+        F = _mm6(F_span, F)
     return x, P, F
 
 

@@ -41,7 +41,10 @@ from numba import njit
 from ivpose.baselines.ekf import (
     EKF,
     EKFConfig,
+    _mm6,
+    _mv,
     _propagate_kernel,
+    _sandwich6,
     _wrap_angles,
     run_ekf,
 )
@@ -83,7 +86,7 @@ def propagate(ekf: EKF, velocity: np.ndarray, t0: float, t1: float) -> tuple[EKF
 @njit(cache=True, error_model="numpy")
 def _gain_kernel(P: np.ndarray, P_pred: np.ndarray, F: np.ndarray) -> np.ndarray:
     """:func:`smoothing_gain`."""
-    return np.linalg.solve(P_pred, F @ P).T
+    return np.linalg.solve(P_pred, _mm6(F, P)).T
 
 
 @njit(cache=True, error_model="numpy")
@@ -100,9 +103,9 @@ def _correct_kernel(
     C = _gain_kernel(P, P_pred, F)
     d = x_next - x_pred
     _wrap_angles(d)
-    x_s = x + C @ d
+    x_s = x + _mv(C, d)
     _wrap_angles(x_s)
-    P_s = P + C @ (P_next - P_pred) @ C.T
+    P_s = P + _sandwich6(C, P_next - P_pred)
     return x_s, 0.5 * (P_s + P_s.T)
 
 
