@@ -437,7 +437,7 @@ def _reprojection_kernel(
             d[i, a] = pts[i, a] - pose[a]
     p_c = _mm(_mm(d, R) - t_rc, R_rc)  # R_cr (R^T d - t_rc)
     uv, J_c = _pixel_kernel(p_c, intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3], dist)
-    M = _mm(R_rc.T, R.T)  # d p_c / d p_w
+    M = _mm(np.ascontiguousarray(R_rc.T), np.ascontiguousarray(R.T))  # d p_c / d p_w
     J_pose = np.empty((n, 2, 6))
     J_point = np.empty((n, 2, 3))
     dpc = np.empty((3, 6))
@@ -477,25 +477,68 @@ def _pixel_covariance_kernel(
 
 
 @njit(cache=True, error_model="numpy")
+def _solve(A: np.ndarray, B: np.ndarray) -> tuple[bool, np.ndarray]:
+    """``X`` with ``A X = B`` by LU with partial pivoting; ``ok`` False when ``A`` is singular.
+
+    By hand rather than ``np.linalg.solve``: in Numba that brings LAPACK glue
+    code that costs each process ~25 ms to load per compiled use, for
+    systems of at most 12 unknowns here. Singular as in LAPACK's ``gesv``: a
+    zero pivot column.
+    """
+    n, p = A.shape[0], B.shape[1]
+    LU = np.empty((n, n))
+    LU[:] = A
+    X = np.empty((n, p))
+    X[:] = B
+    for k in range(n):
+        piv, big = k, abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                piv, big = i, abs(LU[i, k])
+        if big == 0.0:
+            return False, X
+        if piv != k:
+            for j in range(n):
+                LU[k, j], LU[piv, j] = LU[piv, j], LU[k, j]
+            for j in range(p):
+                X[k, j], X[piv, j] = X[piv, j], X[k, j]
+        for i in range(k + 1, n):
+            m = LU[i, k] / LU[k, k]
+            for j in range(k + 1, n):
+                LU[i, j] -= m * LU[k, j]
+            for j in range(p):
+                X[i, j] -= m * X[k, j]
+    for k in range(n - 1, -1, -1):
+        for j in range(p):
+            v = X[k, j]
+            for c in range(k + 1, n):
+                v -= LU[k, c] * X[c, j]
+            X[k, j] = v / LU[k, k]
+    return True, X
+
+
+@njit(cache=True, error_model="numpy")
 def _update_kernel(
     x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float
 ) -> tuple[bool, float, np.ndarray, np.ndarray]:
     """:meth:`EKF.update`: ``(accepted, nis, x, P)`` (``x``, ``P`` unchanged when rejected)."""
-    S = H @ P @ H.T + R
+    S = _sandwich(H, P) + R
     if not (np.all(np.isfinite(S)) and np.all(np.isfinite(y))):
         return False, np.nan, x, P
-    try:
-        S_inv_y = np.linalg.solve(S, y)
-    except Exception:  # singular S
+    m = y.shape[0]
+    ok, S_inv_y = _solve(S, y.reshape(m, 1))
+    if not ok:
         return False, np.inf, x, P
-    nis = np.dot(y, S_inv_y)
+    nis = 0.0
+    for i in range(m):
+        nis += y[i] * S_inv_y[i, 0]
     if not np.isfinite(nis) or nis > gate:
         return False, nis, x, P
-    K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S, P symmetric)
-    x_new = x + K @ y
+    K = np.ascontiguousarray(_solve(S, _mm(H, P))[1].T)  # P H^T S^-1 (S, P symmetric)
+    x_new = x + _mv(K, y)
     _wrap_angles(x_new)
-    IKH = np.eye(6) - K @ H
-    P_new = IKH @ P @ IKH.T + K @ R @ K.T  # Joseph form
+    IKH = np.eye(6) - _mm(K, H)
+    P_new = _sandwich(IKH, P) + _sandwich(K, R)  # Joseph form
     return True, nis, x_new, 0.5 * (P_new + P_new.T)
 
 
@@ -613,10 +656,10 @@ def _iterated_kernel(
         S = _mm_t(HP, H) + R
         if not np.all(np.isfinite(S)):
             return False, x0.copy(), P0.copy()
-        try:
-            K = np.linalg.solve(S, HP).T
-        except Exception:  # singular S
+        ok, S_inv_HP = _solve(S, HP)
+        if not ok:
             return False, x0.copy(), P0.copy()
+        K = np.ascontiguousarray(S_inv_HP.T)
         x_new = x0 + _mv(K, y)
         _wrap_angles(x_new)
         step = x_new - x

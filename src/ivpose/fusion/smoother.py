@@ -45,6 +45,7 @@ from ivpose.baselines.ekf import (
     _mv,
     _propagate_kernel,
     _sandwich6,
+    _solve,
     _wrap_angles,
     run_ekf,
 )
@@ -86,7 +87,7 @@ def propagate(ekf: EKF, velocity: np.ndarray, t0: float, t1: float) -> tuple[EKF
 @njit(cache=True, error_model="numpy")
 def _gain_kernel(P: np.ndarray, P_pred: np.ndarray, F: np.ndarray) -> np.ndarray:
     """:func:`smoothing_gain`."""
-    return np.linalg.solve(P_pred, _mm6(F, P)).T
+    return np.ascontiguousarray(_solve(P_pred, _mm6(F, P))[1].T)  # P_pred positive definite
 
 
 @njit(cache=True, error_model="numpy")
