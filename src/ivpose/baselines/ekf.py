@@ -7,9 +7,9 @@ only offers one batch ``update(z, HJacobian, Hx)``: it has no per-measurement
 gating, no iterated update, no angle wrapping, and its ``predict`` is linear
 (``F x + B u``), so the non-linear kinematics, the gated iterated landmark
 updates and the PnP re-initialisation below would all be written outside it
-anyway. The filter itself is ~150 lines; owning it keeps every equation
-visible and testable (the reprojection Jacobian is checked against finite
-differences and ``cv2.projectPoints``).
+anyway. Owning the filter keeps every equation visible and testable (the
+reprojection Jacobian is checked against finite differences and
+``cv2.projectPoints``).
 
 The hot paths are compiled with Numba (``_*_kernel``): a prediction over
 all the velocity rows between two times (:meth:`EKF.propagate`), the gated
