@@ -84,6 +84,7 @@ import numpy as np
 from numba import njit
 
 from ivpose.baselines.pnp import MIN_POINTS, frame_points, solve_frame
+from ivpose.baselines.smallmat import mm, mm6, mm_t, mv, sandwich, sandwich6, solve
 from ivpose.model.angles import TWO_PI, wrap_angle
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
@@ -121,86 +122,6 @@ def kinematics(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     return _kinematics_kernel(
         np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float)
     )
-
-
-# The kernels below write small products out by loops and entry by entry: for
-# 3x3 to 12x12 matrices, Numba's ``@`` (one BLAS call each), its literal
-# arrays and the temporaries of array expressions cost several times the
-# arithmetic itself, and they run ~10^5 times per flight.
-
-
-@njit(cache=True)
-def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B`` by loops."""
-    n, m = A.shape
-    p = B.shape[1]
-    out = np.zeros((n, p))
-    for i in range(n):
-        for k in range(m):
-            a = A[i, k]
-            for j in range(p):
-                out[i, j] += a * B[k, j]
-    return out
-
-
-@njit(cache=True)
-def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B.T`` by loops."""
-    n, m = A.shape
-    p = B.shape[0]
-    out = np.empty((n, p))
-    for i in range(n):
-        for j in range(p):
-            s = 0.0
-            for k in range(m):
-                s += A[i, k] * B[j, k]
-            out[i, j] = s
-    return out
-
-
-@njit(cache=True)
-def _mm6(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A @ B`` for 6x6 matrices (fixed trip counts: unrolled by the compiler)."""
-    out = np.zeros((6, 6))
-    for i in range(6):
-        for k in range(6):
-            a = A[i, k]
-            for j in range(6):
-                out[i, j] += a * B[k, j]
-    return out
-
-
-@njit(cache=True)
-def _sandwich6(A: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """``A P A^T`` for 6x6 matrices."""
-    AP = _mm6(A, P)
-    out = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
-            s = 0.0
-            for k in range(6):
-                s += AP[i, k] * A[j, k]
-            out[i, j] = s
-    return out
-
-
-@njit(cache=True)
-def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``A @ v`` by loops."""
-    n, m = A.shape
-    out = np.empty(n)
-    for i in range(n):
-        s = 0.0
-        for k in range(m):
-            s += A[i, k] * v[k]
-        out[i] = s
-    return out
-
-
-@njit(cache=True)
-def _sandwich(A: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """``A P A^T``."""
-    return _mm_t(_mm(A, P), A)
 
 
 @njit(cache=True)
@@ -297,21 +218,21 @@ def _predict_kernel(
         for i in range(6):
             for j in range(6):
                 M[i, j] = (1.0 if i == j else 0.0) + half * A0[i, j]
-        Fk = _mm6(A1, M)
-        Gk = _mm6(A1, G0)
+        Fk = mm6(A1, M)
+        Gk = mm6(A1, G0)
         for i in range(6):
             for j in range(6):
                 Fk[i, j] = (1.0 if i == j else 0.0) + h * Fk[i, j]
                 Gk[i, j] = h * (G1[i, j] + half * Gk[i, j])
         # an input error constant over the span accumulates as Fk gamma + Gk
-        gamma = _mm6(Fk, gamma)
+        gamma = mm6(Fk, gamma)
         for i in range(6):
             for j in range(6):
                 gamma[i, j] += Gk[i, j]
-        F = _mm6(Fk, F)
+        F = mm6(Fk, F)
         for i in range(6):
             x[i] += h * f_mid[i]
-    P = _sandwich6(F, P) + _sandwich6(gamma, Q_u)
+    P = sandwich6(F, P) + sandwich6(gamma, Q_u)
     return x, 0.5 * (P + P.T), F
 
 
@@ -322,8 +243,8 @@ def _wrap(a: float) -> float:
 
 
 @njit(cache=True)
-def _wrap_angles(x: np.ndarray) -> None:
-    """Wrap the angle components ``x[3:6]`` in place."""
+def wrap_angles(x: np.ndarray) -> None:
+    """Wrap the angle components ``x[3:6]`` of a state in place (compiled; for the smoother too)."""
     for k in range(3, 6):
         x[k] = _wrap(x[k])
 
@@ -336,7 +257,7 @@ def _predict_span_kernel(
     if dt <= 0.0:
         return x.copy(), P.copy(), np.eye(6)
     x, P, F = _predict_kernel(x, P, u, dt, max_step, Q_u)
-    _wrap_angles(x)
+    wrap_angles(x)
     return x, P, F
 
 
@@ -366,7 +287,7 @@ def _segments_kernel(times: np.ndarray, t0: float, t1: float) -> tuple[np.ndarra
 
 
 @njit(cache=True)
-def _propagate_kernel(
+def propagate_kernel(
     x: np.ndarray,
     P: np.ndarray,
     velocity: np.ndarray,
@@ -382,7 +303,7 @@ def _propagate_kernel(
     for m in range(rows.shape[0]):
         u = np.ascontiguousarray(velocity[rows[m], 1:])
         x, P, F_span = _predict_span_kernel(x, P, u, dts[m], max_step, Q_u)
-        F = _mm6(F_span, F)
+        F = mm6(F_span, F)
     return x, P, F
 
 
@@ -435,9 +356,9 @@ def _reprojection_kernel(
     for i in range(n):
         for a in range(3):
             d[i, a] = pts[i, a] - pose[a]
-    p_c = _mm(_mm(d, R) - t_rc, R_rc)  # R_cr (R^T d - t_rc)
+    p_c = mm(mm(d, R) - t_rc, R_rc)  # R_cr (R^T d - t_rc)
     uv, J_c = _pixel_kernel(p_c, intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3], dist)
-    M = _mm(np.ascontiguousarray(R_rc.T), np.ascontiguousarray(R.T))  # d p_c / d p_w
+    M = mm(np.ascontiguousarray(R_rc.T), np.ascontiguousarray(R.T))  # d p_c / d p_w
     J_pose = np.empty((n, 2, 6))
     J_point = np.empty((n, 2, 3))
     dpc = np.empty((3, 6))
@@ -477,56 +398,15 @@ def _pixel_covariance_kernel(
 
 
 @njit(cache=True, error_model="numpy")
-def _solve(A: np.ndarray, B: np.ndarray) -> tuple[bool, np.ndarray]:
-    """``X`` with ``A X = B`` by LU with partial pivoting; ``ok`` False when ``A`` is singular.
-
-    By hand rather than ``np.linalg.solve``: in Numba that brings LAPACK glue
-    code that costs each process ~25 ms to load per compiled use, for
-    systems of at most 12 unknowns here. Singular as in LAPACK's ``gesv``: a
-    zero pivot column.
-    """
-    n, p = A.shape[0], B.shape[1]
-    LU = np.empty((n, n))
-    LU[:] = A
-    X = np.empty((n, p))
-    X[:] = B
-    for k in range(n):
-        piv, big = k, abs(LU[k, k])
-        for i in range(k + 1, n):
-            if abs(LU[i, k]) > big:
-                piv, big = i, abs(LU[i, k])
-        if big == 0.0:
-            return False, X
-        if piv != k:
-            for j in range(n):
-                LU[k, j], LU[piv, j] = LU[piv, j], LU[k, j]
-            for j in range(p):
-                X[k, j], X[piv, j] = X[piv, j], X[k, j]
-        for i in range(k + 1, n):
-            m = LU[i, k] / LU[k, k]
-            for j in range(k + 1, n):
-                LU[i, j] -= m * LU[k, j]
-            for j in range(p):
-                X[i, j] -= m * X[k, j]
-    for k in range(n - 1, -1, -1):
-        for j in range(p):
-            v = X[k, j]
-            for c in range(k + 1, n):
-                v -= LU[k, c] * X[c, j]
-            X[k, j] = v / LU[k, k]
-    return True, X
-
-
-@njit(cache=True, error_model="numpy")
 def _update_kernel(
     x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float
 ) -> tuple[bool, float, np.ndarray, np.ndarray]:
     """:meth:`EKF.update`: ``(accepted, nis, x, P)`` (``x``, ``P`` unchanged when rejected)."""
-    S = _sandwich(H, P) + R
+    S = sandwich(H, P) + R
     if not (np.all(np.isfinite(S)) and np.all(np.isfinite(y))):
         return False, np.nan, x, P
     m = y.shape[0]
-    ok, S_inv_y = _solve(S, y.reshape(m, 1))
+    ok, S_inv_y = solve(S, y.reshape(m, 1))
     if not ok:
         return False, np.inf, x, P
     nis = 0.0
@@ -534,11 +414,11 @@ def _update_kernel(
         nis += y[i] * S_inv_y[i, 0]
     if not np.isfinite(nis) or nis > gate:
         return False, nis, x, P
-    K = np.ascontiguousarray(_solve(S, _mm(H, P))[1].T)  # P H^T S^-1 (S, P symmetric)
-    x_new = x + _mv(K, y)
-    _wrap_angles(x_new)
-    IKH = np.eye(6) - _mm(K, H)
-    P_new = _sandwich(IKH, P) + _sandwich(K, R)  # Joseph form
+    K = np.ascontiguousarray(solve(S, mm(H, P))[1].T)  # P H^T S^-1 (S, P symmetric)
+    x_new = x + mv(K, y)
+    wrap_angles(x_new)
+    IKH = np.eye(6) - mm(K, H)
+    P_new = sandwich(IKH, P) + sandwich(K, R)  # Joseph form
     return True, nis, x_new, 0.5 * (P_new + P_new.T)
 
 
@@ -596,7 +476,7 @@ def _nis_kernel(
         y = uv[i] - pred[i]
         if not (depth[i] > 1e-6 and np.isfinite(y[0]) and np.isfinite(y[1])):
             continue
-        S = _sandwich(J[i], P) + C[i]
+        S = sandwich(J[i], P) + C[i]
         nis[i] = _quadratic_2x2(S, y)
     return nis
 
@@ -650,25 +530,25 @@ def _iterated_kernel(
                 H[2 * i + a] = J[i, a]
                 R[2 * i + a, 2 * i : 2 * i + 2] = C[i, a]
         dx = x - x0
-        _wrap_angles(dx)
-        y = (uv - pred).reshape(m) + _mv(H, dx)
-        HP = _mm(H, P0)
-        S = _mm_t(HP, H) + R
+        wrap_angles(dx)
+        y = (uv - pred).reshape(m) + mv(H, dx)
+        HP = mm(H, P0)
+        S = mm_t(HP, H) + R
         if not np.all(np.isfinite(S)):
             return False, x0.copy(), P0.copy()
-        ok, S_inv_HP = _solve(S, HP)
+        ok, S_inv_HP = solve(S, HP)
         if not ok:
             return False, x0.copy(), P0.copy()
         K = np.ascontiguousarray(S_inv_HP.T)
-        x_new = x0 + _mv(K, y)
-        _wrap_angles(x_new)
+        x_new = x0 + mv(K, y)
+        wrap_angles(x_new)
         step = x_new - x
-        _wrap_angles(step)
+        wrap_angles(step)
         x = x_new
         if np.max(np.abs(step)) < tol:
             break
-    IKH = np.eye(6) - _mm(K, H)
-    P = _sandwich(IKH, P0) + _sandwich(K, R)
+    IKH = np.eye(6) - mm(K, H)
+    P = sandwich(IKH, P0) + sandwich(K, R)
     return True, x, 0.5 * (P + P.T)
 
 
@@ -900,7 +780,7 @@ class EKF:
             the spans'; the identity when there is none).
         """
         velocity = np.ascontiguousarray(velocity, dtype=float).reshape(-1, 7)
-        self.x, self.P, F = _propagate_kernel(
+        self.x, self.P, F = propagate_kernel(
             self.x, self.P, velocity, float(t0), float(t1), self.config.max_step, self.Q_u
         )
         return F

@@ -38,17 +38,8 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from ivpose.baselines.ekf import (
-    EKF,
-    EKFConfig,
-    _mm6,
-    _mv,
-    _propagate_kernel,
-    _sandwich6,
-    _solve,
-    _wrap_angles,
-    run_ekf,
-)
+from ivpose.baselines.ekf import EKF, EKFConfig, propagate_kernel, run_ekf, wrap_angles
+from ivpose.baselines.smallmat import mm6, mv, sandwich6, solve
 from ivpose.model.covariance import covariance_columns
 from ivpose.model.epoch import Epoch
 from ivpose.model.flight import Dataset
@@ -87,7 +78,7 @@ def propagate(ekf: EKF, velocity: np.ndarray, t0: float, t1: float) -> tuple[EKF
 @njit(cache=True, error_model="numpy")
 def _gain_kernel(P: np.ndarray, P_pred: np.ndarray, F: np.ndarray) -> np.ndarray:
     """:func:`smoothing_gain`."""
-    return np.ascontiguousarray(_solve(P_pred, _mm6(F, P))[1].T)  # P_pred positive definite
+    return np.ascontiguousarray(solve(P_pred, mm6(F, P))[1].T)  # P_pred positive definite
 
 
 @njit(cache=True, error_model="numpy")
@@ -103,10 +94,10 @@ def _correct_kernel(
     """:func:`correct` on arrays."""
     C = _gain_kernel(P, P_pred, F)
     d = x_next - x_pred
-    _wrap_angles(d)
-    x_s = x + _mv(C, d)
-    _wrap_angles(x_s)
-    P_s = P + _sandwich6(C, P_next - P_pred)
+    wrap_angles(d)
+    x_s = x + mv(C, d)
+    wrap_angles(x_s)
+    P_s = P + sandwich6(C, P_next - P_pred)
     return x_s, 0.5 * (P_s + P_s.T)
 
 
@@ -123,7 +114,7 @@ def _rts_kernel(
     n = xs.shape[0]
     out_x, out_P = xs.copy(), Ps.copy()
     for k in range(n - 2, -1, -1):
-        x_pred, P_pred, F = _propagate_kernel(
+        x_pred, P_pred, F = propagate_kernel(
             xs[k], Ps[k], velocity, times[k], times[k + 1], max_steps[k], Q_us[k]
         )
         out_x[k], out_P[k] = _correct_kernel(
@@ -150,7 +141,7 @@ def _between_kernel(
     xs, Ps, Fs = np.empty((m, 6)), np.empty((m, 6, 6)), np.empty((m, 6, 6))
     t = t0
     for k in range(m):
-        x, P, F = _propagate_kernel(x, P, velocity, t, nodes[k], max_step, Q_u)
+        x, P, F = propagate_kernel(x, P, velocity, t, nodes[k], max_step, Q_u)
         xs[k], Ps[k], Fs[k] = x, P, F
         t = nodes[k]
     if not smooth:
