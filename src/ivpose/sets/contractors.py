@@ -386,6 +386,21 @@ def _lin_row_backward(T, s, h, M, row):
 
 
 @njit(cache=True, error_model="numpy")
+def _narrows(xl, xh, yl, yh):
+    """Whether ``[x] ∩ [y]`` may differ from ``[x]`` (True unless ``[y] ⊇ [x]``; True on NaN).
+
+    HC4's backward pass skips a reverse step whose result node was not
+    narrowed: a node ``[m]`` computed forward as ``[b] · [x]`` (outward
+    rounded, so ``[m] ⊇ {b x}``) gives ``mul_rev(b', m, x') = x'`` for every
+    ``[b'] ⊆ [b]``, ``[x'] ⊆ [x]`` (each ``x ∈ [x']`` has ``b x ∈ [m]``), and
+    :func:`~ivpose.interval.core.mul_rev` returns a subset of ``[x']``; the
+    same holds for a linear row ``T = Σ M_j h_j``. Skipping it gives the
+    same bounds.
+    """
+    return not (yl <= xl and yh >= xh)
+
+
+@njit(cache=True, error_model="numpy")
 def update_trig(lo, hi, trig, key):
     """Refresh interval cos/sin of roll, pitch, yaw in ``trig`` (6, 2) if the angles changed.
 
@@ -496,19 +511,24 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
         return False
     # ---- backward through the projection
     ql, qh = mul(Al, Ah, Zl, Zh)
+    nT0 = _narrows(T[0, 0], T[0, 1], ql, qh)
     T[0, 0], T[0, 1] = intersect(T[0, 0], T[0, 1], ql, qh)
     ql, qh = mul(Bl, Bh, Zl, Zh)
+    nT1 = _narrows(T[1, 0], T[1, 1], ql, qh)
     T[1, 0], T[1, 1] = intersect(T[1, 0], T[1, 1], ql, qh)
     Zl, Zh = mul_rev(Al, Ah, T[0, 0], T[0, 1], Zl, Zh)
     Zl, Zh = mul_rev(Bl, Bh, T[1, 0], T[1, 1], Zl, Zh)
     if is_empty(T[0, 0], T[0, 1]) or is_empty(T[1, 0], T[1, 1]) or is_empty(Zl, Zh):
         return False
+    nT2 = _narrows(T[2, 0], T[2, 1], Zl, Zh)
     T[2, 0], T[2, 1] = Zl, Zh
-    # ---- backward through p_c = M h
-    for row in range(3):
-        row_s = s[row]
-        if not _lin_row_backward(T[row], row_s, h, M, row):
-            return False
+    # ---- backward through p_c = M h (a row whose T was not narrowed cannot narrow h)
+    if nT0 and not _lin_row_backward(T[0], s[0], h, M, 0):
+        return False
+    if nT1 and not _lin_row_backward(T[1], s[1], h, M, 1):
+        return False
+    if nT2 and not _lin_row_backward(T[2], s[2], h, M, 2):
+        return False
     # h -> p_r
     tmpl, tmph = add(h[0, 0], h[0, 1], t_rc[0], t_rc[0])
     f1l, f1h = intersect(f1l, f1h, tmpl, tmph)
@@ -520,75 +540,111 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
         return False
     # ---- backward through Rx(roll)^T
     tmpl, tmph = add(g3l, g3h, m11l, m11h)
+    n12 = _narrows(m12l, m12h, tmpl, tmph)
     m12l, m12h = intersect(m12l, m12h, tmpl, tmph)
     tmpl, tmph = sub(m12l, m12h, g3l, g3h)
+    n11 = _narrows(m11l, m11h, tmpl, tmph)
     m11l, m11h = intersect(m11l, m11h, tmpl, tmph)
     tmpl, tmph = sub(g2l, g2h, m10l, m10h)
+    n9 = _narrows(m9l, m9h, tmpl, tmph)
     m9l, m9h = intersect(m9l, m9h, tmpl, tmph)
     tmpl, tmph = sub(g2l, g2h, m9l, m9h)
+    n10 = _narrows(m10l, m10h, tmpl, tmph)
     m10l, m10h = intersect(m10l, m10h, tmpl, tmph)
-    f3l, f3h = mul_rev(crl, crh, m12l, m12h, f3l, f3h)
-    f3l, f3h = mul_rev(srl, srh, m10l, m10h, f3l, f3h)
-    e2l, e2h = mul_rev(srl, srh, m11l, m11h, e2l, e2h)
-    e2l, e2h = mul_rev(crl, crh, m9l, m9h, e2l, e2h)
+    if n12:
+        f3l, f3h = mul_rev(crl, crh, m12l, m12h, f3l, f3h)
+    if n10:
+        f3l, f3h = mul_rev(srl, srh, m10l, m10h, f3l, f3h)
+    if n11:
+        e2l, e2h = mul_rev(srl, srh, m11l, m11h, e2l, e2h)
+    if n9:
+        e2l, e2h = mul_rev(crl, crh, m9l, m9h, e2l, e2h)
     if is_empty(f3l, f3h) or is_empty(e2l, e2h) or is_empty(m11l, m11h) or is_empty(m9l, m9h):
         return False
     if contract_attitude:
-        crl, crh = mul_rev(f3l, f3h, m12l, m12h, crl, crh)
-        crl, crh = mul_rev(e2l, e2h, m9l, m9h, crl, crh)
-        srl, srh = mul_rev(f3l, f3h, m10l, m10h, srl, srh)
-        srl, srh = mul_rev(e2l, e2h, m11l, m11h, srl, srh)
+        if n12:
+            crl, crh = mul_rev(f3l, f3h, m12l, m12h, crl, crh)
+        if n9:
+            crl, crh = mul_rev(e2l, e2h, m9l, m9h, crl, crh)
+        if n10:
+            srl, srh = mul_rev(f3l, f3h, m10l, m10h, srl, srh)
+        if n11:
+            srl, srh = mul_rev(e2l, e2h, m11l, m11h, srl, srh)
         rl_, rh_ = cos_rev(crl, crh, rl_, rh_)
         rl_, rh_ = sin_rev(srl, srh, rl_, rh_)
         if is_empty(rl_, rh_):
             return False
     # ---- backward through Ry(pitch)^T
     tmpl, tmph = sub(f3l, f3h, m8l, m8h)
+    n7 = _narrows(m7l, m7h, tmpl, tmph)
     m7l, m7h = intersect(m7l, m7h, tmpl, tmph)
     tmpl, tmph = sub(f3l, f3h, m7l, m7h)
+    n8 = _narrows(m8l, m8h, tmpl, tmph)
     m8l, m8h = intersect(m8l, m8h, tmpl, tmph)
     tmpl, tmph = add(f1l, f1h, m6l, m6h)
+    n5 = _narrows(m5l, m5h, tmpl, tmph)
     m5l, m5h = intersect(m5l, m5h, tmpl, tmph)
     tmpl, tmph = sub(m5l, m5h, f1l, f1h)
+    n6 = _narrows(m6l, m6h, tmpl, tmph)
     m6l, m6h = intersect(m6l, m6h, tmpl, tmph)
     if is_empty(m7l, m7h) or is_empty(m8l, m8h) or is_empty(m5l, m5h) or is_empty(m6l, m6h):
         return False
-    d3l, d3h = mul_rev(ctl, cth, m8l, m8h, d3l, d3h)
-    d3l, d3h = mul_rev(stl, sth, m6l, m6h, d3l, d3h)
-    e1l, e1h = mul_rev(stl, sth, m7l, m7h, e1l, e1h)
-    e1l, e1h = mul_rev(ctl, cth, m5l, m5h, e1l, e1h)
+    if n8:
+        d3l, d3h = mul_rev(ctl, cth, m8l, m8h, d3l, d3h)
+    if n6:
+        d3l, d3h = mul_rev(stl, sth, m6l, m6h, d3l, d3h)
+    if n7:
+        e1l, e1h = mul_rev(stl, sth, m7l, m7h, e1l, e1h)
+    if n5:
+        e1l, e1h = mul_rev(ctl, cth, m5l, m5h, e1l, e1h)
     if is_empty(d3l, d3h) or is_empty(e1l, e1h):
         return False
     if contract_attitude:
-        ctl, cth = mul_rev(d3l, d3h, m8l, m8h, ctl, cth)
-        ctl, cth = mul_rev(e1l, e1h, m5l, m5h, ctl, cth)
-        stl, sth = mul_rev(d3l, d3h, m6l, m6h, stl, sth)
-        stl, sth = mul_rev(e1l, e1h, m7l, m7h, stl, sth)
+        if n8:
+            ctl, cth = mul_rev(d3l, d3h, m8l, m8h, ctl, cth)
+        if n5:
+            ctl, cth = mul_rev(e1l, e1h, m5l, m5h, ctl, cth)
+        if n6:
+            stl, sth = mul_rev(d3l, d3h, m6l, m6h, stl, sth)
+        if n7:
+            stl, sth = mul_rev(e1l, e1h, m7l, m7h, stl, sth)
         pl_, ph_ = cos_rev(ctl, cth, pl_, ph_)
         pl_, ph_ = sin_rev(stl, sth, pl_, ph_)
         if is_empty(pl_, ph_):
             return False
     # ---- backward through Rz(yaw)^T
     tmpl, tmph = add(e2l, e2h, m3l, m3h)
+    n4 = _narrows(m4l, m4h, tmpl, tmph)
     m4l, m4h = intersect(m4l, m4h, tmpl, tmph)
     tmpl, tmph = sub(m4l, m4h, e2l, e2h)
+    n3 = _narrows(m3l, m3h, tmpl, tmph)
     m3l, m3h = intersect(m3l, m3h, tmpl, tmph)
     tmpl, tmph = sub(e1l, e1h, m2l, m2h)
+    n1 = _narrows(m1l, m1h, tmpl, tmph)
     m1l, m1h = intersect(m1l, m1h, tmpl, tmph)
     tmpl, tmph = sub(e1l, e1h, m1l, m1h)
+    n2 = _narrows(m2l, m2h, tmpl, tmph)
     m2l, m2h = intersect(m2l, m2h, tmpl, tmph)
     if is_empty(m4l, m4h) or is_empty(m3l, m3h) or is_empty(m1l, m1h) or is_empty(m2l, m2h):
         return False
-    d2l, d2h = mul_rev(csl, csh, m4l, m4h, d2l, d2h)
-    d2l, d2h = mul_rev(snl, snh, m2l, m2h, d2l, d2h)
-    d1l, d1h = mul_rev(snl, snh, m3l, m3h, d1l, d1h)
-    d1l, d1h = mul_rev(csl, csh, m1l, m1h, d1l, d1h)
+    if n4:
+        d2l, d2h = mul_rev(csl, csh, m4l, m4h, d2l, d2h)
+    if n2:
+        d2l, d2h = mul_rev(snl, snh, m2l, m2h, d2l, d2h)
+    if n3:
+        d1l, d1h = mul_rev(snl, snh, m3l, m3h, d1l, d1h)
+    if n1:
+        d1l, d1h = mul_rev(csl, csh, m1l, m1h, d1l, d1h)
     if is_empty(d1l, d1h) or is_empty(d2l, d2h):
         return False
-    csl, csh = mul_rev(d2l, d2h, m4l, m4h, csl, csh)
-    csl, csh = mul_rev(d1l, d1h, m1l, m1h, csl, csh)
-    snl, snh = mul_rev(d1l, d1h, m3l, m3h, snl, snh)
-    snl, snh = mul_rev(d2l, d2h, m2l, m2h, snl, snh)
+    if n4:
+        csl, csh = mul_rev(d2l, d2h, m4l, m4h, csl, csh)
+    if n1:
+        csl, csh = mul_rev(d1l, d1h, m1l, m1h, csl, csh)
+    if n3:
+        snl, snh = mul_rev(d1l, d1h, m3l, m3h, snl, snh)
+    if n2:
+        snl, snh = mul_rev(d2l, d2h, m2l, m2h, snl, snh)
     # projecting cos/sin back onto yaw is the costliest step; when the backward
     # pass did not narrow them it cannot narrow yaw either, so skip it
     if csl != trig[4, 0] or csh != trig[4, 1]:
@@ -927,60 +983,86 @@ def contract_frame_batch(
 ):  # fmt: skip
     """Contract every row of ``lo, hi`` (n, 6) by all detections, to a fixpoint.
 
-    Returns a boolean mask of non-empty rows. A sweep applies, for each
-    detection, the bearing contractor then HC4; ``centred`` 1 adds, and 2
-    puts in HC4's place, the centred form of every detection
-    (:func:`centred_detection`) on bounded boxes whose angles are narrower
-    than :data:`CENTRED_MAX_ANGLE` (0, the default: HC4 alone, as before).
-    Sweeps repeat until no coordinate of the box shrinks by more than
-    ``rel_tol`` (relative) or ``max_sweeps`` is reached.
+    Returns a boolean mask of non-empty rows; each row as
+    :func:`contract_frame_box`, with one set of work arrays for the batch.
     """
     n = lo.shape[0]
-    k = P.shape[0]
     keep = np.ones(n, dtype=np.bool_)
-    old_lo = np.empty(6)
-    old_hi = np.empty(6)
-    scratch = new_scratch()
-    cs = new_centred_scratch()
+    work = new_frame_work()
     for i in range(n):
-        bl = lo[i]
-        bh = hi[i]
-        alive = True
-        use_c = False
-        for sweep in range(max_sweeps):
-            old_lo[:] = bl
-            old_hi[:] = bh
-            # the line-of-sight contractor matters while x, y are wide (over a
-            # metre) or unbounded; on smaller boxes HC4 alone contracts as much
-            # (measured on 43 paper-like frames: same hulls to 0.1 mm, a third
-            # less time from predicted priors)
-            wide = bh[0] - bl[0] > 1.0 or bh[1] - bl[1] > 1.0
-            bearing = use_bearing and ((sweep == 0 and wide) or math.isinf(bh[0] - bl[0]))
-            # the centred form is set up once per box: its derivative enclosures
-            # stay valid on the sub-boxes that the sweeps contract it to
-            if centred > 0 and not use_c and _centred_applies(bl, bh):
-                use_c = centred_setup(bl, bh, M, t_rc, cs)
-            for j in range(k):
-                if bearing and not bearing_detection(bl, bh, P[j], RAY[j], t_rc, scratch):
-                    alive = False
-                    break
-                if use_c and centred == 2:
-                    if not centred_detection(bl, bh, P[j], AB[j], cs):
-                        alive = False
-                        break
-                    continue
-                if not hc4_detection(bl, bh, P[j], AB[j], M, t_rc, contract_attitude, scratch):
-                    alive = False
-                    break
-            if alive and use_c and centred == 1:
-                for j in range(k):
-                    if not centred_detection(bl, bh, P[j], AB[j], cs):
-                        alive = False
-                        break
-            if not alive or not _shrank(old_lo, old_hi, bl, bh, rel_tol):
-                break
-        keep[i] = alive
+        keep[i] = contract_frame_box(
+            lo[i], hi[i], P, AB, RAY, M, t_rc, rel_tol, max_sweeps, use_bearing,
+            contract_attitude, centred, work,
+        )  # fmt: skip
     return keep
+
+
+@njit(cache=True, error_model="numpy")
+def new_frame_work():
+    """Work arrays of :func:`contract_frame_box`: HC4 and centred scratch, the box before a sweep.
+
+    The trigonometric cache of the HC4 scratch (:func:`update_trig`) is keyed
+    by the exact angle bounds, so one set serves any number of boxes and
+    frames: a caller that contracts many boxes (the hull paver) allocates it
+    once.
+    """
+    return new_scratch(), new_centred_scratch(), np.empty((2, 6))
+
+
+@njit(cache=True, error_model="numpy")
+def contract_frame_box(
+    bl, bh, P, AB, RAY, M, t_rc, rel_tol, max_sweeps, use_bearing, contract_attitude, centred,
+    work,
+):  # fmt: skip
+    """Contract one box ``bl, bh`` (6,) in place by all detections, to a fixpoint; False if empty.
+
+    A sweep applies, for each detection, the bearing contractor then HC4;
+    ``centred`` 1 adds, and 2 puts in HC4's place, the centred form of every
+    detection (:func:`centred_detection`) on bounded boxes whose angles are
+    narrower than :data:`CENTRED_MAX_ANGLE` (0: HC4 alone). Sweeps repeat
+    until no coordinate of the box shrinks by more than ``rel_tol``
+    (relative) or ``max_sweeps`` is reached. ``work``: from
+    :func:`new_frame_work`.
+    """
+    k = P.shape[0]
+    scratch, cs, old = work
+    old_lo = old[0]
+    old_hi = old[1]
+    alive = True
+    use_c = False
+    for sweep in range(max_sweeps):
+        old_lo[:] = bl
+        old_hi[:] = bh
+        # the line-of-sight contractor matters while x, y are wide (over a
+        # metre) or unbounded; on smaller boxes HC4 alone contracts as much
+        # (measured on 43 paper-like frames: same hulls to 0.1 mm, a third
+        # less time from predicted priors)
+        wide = bh[0] - bl[0] > 1.0 or bh[1] - bl[1] > 1.0
+        bearing = use_bearing and ((sweep == 0 and wide) or math.isinf(bh[0] - bl[0]))
+        # the centred form is set up once per box: its derivative enclosures
+        # stay valid on the sub-boxes that the sweeps contract it to
+        if centred > 0 and not use_c and _centred_applies(bl, bh):
+            use_c = centred_setup(bl, bh, M, t_rc, cs)
+        for j in range(k):
+            if bearing and not bearing_detection(bl, bh, P[j], RAY[j], t_rc, scratch):
+                alive = False
+                break
+            if use_c and centred == 2:
+                if not centred_detection(bl, bh, P[j], AB[j], cs):
+                    alive = False
+                    break
+                continue
+            if not hc4_detection(bl, bh, P[j], AB[j], M, t_rc, contract_attitude, scratch):
+                alive = False
+                break
+        if alive and use_c and centred == 1:
+            for j in range(k):
+                if not centred_detection(bl, bh, P[j], AB[j], cs):
+                    alive = False
+                    break
+        if not alive or not _shrank(old_lo, old_hi, bl, bh, rel_tol):
+            break
+    return alive
 
 
 @njit(cache=True, error_model="numpy")

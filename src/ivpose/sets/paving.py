@@ -23,7 +23,13 @@ import numpy as np
 from numba import njit
 
 from ivpose.interval.fpu import round_to_nearest
-from ivpose.sets.contractors import Contractor, CtcBox, CtcIntersection, contract_frame_batch
+from ivpose.sets.contractors import (
+    Contractor,
+    CtcBox,
+    CtcIntersection,
+    contract_frame_box,
+    new_frame_work,
+)
 from ivpose.sets.linear import lp_contract, new_lp_scratch
 from ivpose.sets.relaxed import contract_qrelaxed_batch
 from ivpose.sets.subpaving import Subpaving
@@ -195,19 +201,21 @@ def _split_dims(lo, hi, eps):
 
 @njit(cache=True, error_model="numpy")
 def _contract_row(
-    lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner, centred
+    lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner, centred, work
 ):
-    """Contract box ``j`` in place with the frame contractor (``q = 0``) or its q-relaxation."""
+    """Contract box ``j`` in place with the frame contractor (``q = 0``) or its q-relaxation.
+
+    ``work``: the frame contractor's work arrays (:func:`new_frame_work`), shared by
+    all the contractions of a paving.
+    """
     if q == 0:
-        keep = contract_frame_batch(
-            lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude,
-            centred,
-        )  # fmt: skip
-    else:
-        keep = contract_qrelaxed_batch(
-            lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, q, rel_tol, inner, sweeps,
-            bearing, attitude,
-        )  # fmt: skip
+        return contract_frame_box(
+            lo[j], hi[j], P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, centred, work
+        )
+    keep = contract_qrelaxed_batch(
+        lo[j : j + 1], hi[j : j + 1], P, AB, RAY, M, t_rc, q, rel_tol, inner, sweeps,
+        bearing, attitude,
+    )  # fmt: skip
     return keep[0]
 
 
@@ -262,9 +270,11 @@ def _hull_paver_kernel(
     final = np.zeros(cap, dtype=np.bool_)
     lo[0] = prior_lo
     hi[0] = prior_hi
+    work = new_frame_work()
     keep = _contract_row(
-        lo, hi, 0, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner_sweeps, centred
-    )
+        lo, hi, 0, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q, inner_sweeps,
+        centred, work,
+    )  # fmt: skip
     n_ctc = 1
     if not keep:
         return lo[:0], hi[:0], n_ctc, False
@@ -337,7 +347,7 @@ def _hull_paver_kernel(
                         lo[n, k] = cut
                     ok = _contract_row(
                         lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                        inner_sweeps, centred,
+                        inner_sweeps, centred, work,
                     )  # fmt: skip
                     n_ctc += 1
                     if not ok:  # no feasible point in the slice: the face moves to the cut
@@ -372,11 +382,11 @@ def _hull_paver_kernel(
                 lo[n, s] = mid
                 ok = _contract_row(
                     lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                    inner_sweeps, centred,
+                    inner_sweeps, centred, work,
                 )  # fmt: skip
                 ok2 = _contract_row(
                     lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                    inner_sweeps, centred,
+                    inner_sweeps, centred, work,
                 )  # fmt: skip
                 n_ctc += 2
                 final[n] = ok2 and _split_dim(lo[n], hi[n], eps_now) < 0
