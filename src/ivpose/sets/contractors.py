@@ -364,18 +364,21 @@ def _camera_model_errors_cached(
 
 @njit(cache=True, error_model="numpy")
 def _lin_row_backward(T, s, h, M, row):
-    """Backward step of ``T = sum_j M[row, j] h_j`` (s_j = M h_j already known)."""
+    """Backward step of ``T[row] = sum_j M[row, j] h_j`` (``s[row, j] = M[row, j] h_j`` known).
+
+    Whole arrays and a row index, not row views: no array is created per call.
+    """
     for j in range(3):
         if M[row, j] == 0.0:
             continue
-        rl, rh = T[0], T[1]
+        rl, rh = T[row, 0], T[row, 1]
         for k in range(3):
             if k != j:
-                rl, rh = sub(rl, rh, s[k, 0], s[k, 1])
-        sl, sh = intersect(s[j, 0], s[j, 1], rl, rh)
+                rl, rh = sub(rl, rh, s[row, k, 0], s[row, k, 1])
+        sl, sh = intersect(s[row, j, 0], s[row, j, 1], rl, rh)
         if is_empty(sl, sh):
             return False
-        s[j, 0], s[j, 1] = sl, sh
+        s[row, j, 0], s[row, j, 1] = sl, sh
         c = M[row, j]
         ql, qh = div(sl, sh, c, c)
         hl, hh = intersect(h[j, 0], h[j, 1], ql, qh)
@@ -523,11 +526,11 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     nT2 = _narrows(T[2, 0], T[2, 1], Zl, Zh)
     T[2, 0], T[2, 1] = Zl, Zh
     # ---- backward through p_c = M h (a row whose T was not narrowed cannot narrow h)
-    if nT0 and not _lin_row_backward(T[0], s[0], h, M, 0):
+    if nT0 and not _lin_row_backward(T, s, h, M, 0):
         return False
-    if nT1 and not _lin_row_backward(T[1], s[1], h, M, 1):
+    if nT1 and not _lin_row_backward(T, s, h, M, 1):
         return False
-    if nT2 and not _lin_row_backward(T[2], s[2], h, M, 2):
+    if nT2 and not _lin_row_backward(T, s, h, M, 2):
         return False
     # h -> p_r
     tmpl, tmph = add(h[0, 0], h[0, 1], t_rc[0], t_rc[0])
