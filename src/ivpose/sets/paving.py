@@ -39,6 +39,8 @@ from ivpose.sets.subpaving import Subpaving
 DEFAULT_EPS = np.array([0.02, 0.02, np.inf, np.inf, np.inf, np.deg2rad(0.5)])
 YAW = 5
 UNBOUNDED_YAW_SPLIT = np.pi / 2
+#: Initial rows of the hull paver's pool (it grows by doubling, up to ``max_boxes + 2``).
+POOL_ROWS = 64
 #: Width fraction of the slice that the hull paver's shaving tests on a face.
 SHAVE_FRAC = 0.25
 #: Hull paver defaults (docs/solver.md, "Hull tightness"): relative precision, shaves per face.
@@ -155,6 +157,22 @@ def _depth(lo, hi, eps):
 
 
 @njit(cache=True, error_model="numpy")
+def _grow_rows(a, n, size):
+    """A copy of the first ``n`` rows of ``a`` (2-D) with room for ``size`` rows."""
+    out = np.empty((size, a.shape[1]), dtype=a.dtype)
+    out[:n] = a[:n]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _grow_flags(a, n, size):
+    """A copy of the first ``n`` entries of ``a`` (1-D) with room for ``size``."""
+    out = np.empty(size, dtype=a.dtype)
+    out[:n] = a[:n]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def _remove_box(j, n, lo, hi, final, shaved, lp_done):
     """Remove box ``j`` of the ``n`` live ones (the last moves into its slot); the new ``n``."""
     n -= 1
@@ -265,9 +283,12 @@ def _hull_paver_kernel(
     """
     dim = prior_lo.shape[0]
     cap = max_boxes + 2
-    lo = np.empty((cap, dim))
-    hi = np.empty((cap, dim))
-    final = np.zeros(cap, dtype=np.bool_)
+    # the pool's arrays grow with it, up to cap rows (a paving holds a few tens of boxes:
+    # allocating and zeroing cap rows per call would cost more than the contractions)
+    size = min(cap, POOL_ROWS)
+    lo = np.empty((size, dim))
+    hi = np.empty((size, dim))
+    final = np.zeros(size, dtype=np.bool_)
     lo[0] = prior_lo
     hi[0] = prior_hi
     work = new_frame_work()
@@ -283,10 +304,10 @@ def _hull_paver_kernel(
     truncated = False
     eps_dir = eps.copy()
     # shaves done per box and direction (only final boxes are shaved, never bisected)
-    shaved = np.zeros((cap, 2 * dim), dtype=np.int64)
+    shaved = np.zeros((size, 2 * dim), dtype=np.int64)
     eps_now = eps.copy()
     # LP contraction of final extreme boxes (once per box, in the bisected coordinates)
-    lp_done = np.zeros(cap, dtype=np.bool_)
+    lp_done = np.zeros(size, dtype=np.bool_)
     n_bis = 0
     for c in range(dim):
         if not math.isinf(eps[c]):
@@ -299,6 +320,14 @@ def _hull_paver_kernel(
             n_bis += 1
     lps = new_lp_scratch(P.shape[0] if lp else 0)
     while True:
+        # a round adds at most one box per direction and may use slot n as a spare
+        if size < cap and size < n + 2 * dim + 2:
+            size = min(cap, max(2 * size, n + 2 * dim + 2))
+            lo = _grow_rows(lo, n, size)
+            hi = _grow_rows(hi, n, size)
+            shaved = _grow_rows(shaved, n, size)
+            final = _grow_flags(final, n, size)
+            lp_done = _grow_flags(lp_done, n, size)
         progressed = False
         if eps_rel > 0.0:
             changed = False
