@@ -833,6 +833,73 @@ def _periodic_rev(xl, xh, p0l, p0h, p1l, p1h, tol):
     return _z(lo), _z(hi)
 
 
+#: ``sin_rev`` and ``cos_rev`` of an X inside [-_NEAR, _NEAR] (the attitude angles of a
+#: pose box) take the shortcuts below: there, of the shifted pieces that
+#: :func:`_periodic_rev` scans, only those of ``k = 0`` (and ``k = -1`` for the second
+#: piece of sin) can meet X, since ``_NEAR < pi`` leaves a margin of 0.14 rad.
+_NEAR = 3.0
+
+
+@njit(cache=True, error_model="numpy")
+def _cos_rev_near(xl, xh, al, ah):
+    """:func:`_periodic_rev` of ``[al, ah] ∪ [-ah, -al]`` (acos pieces) for X in [-_NEAR, _NEAR].
+
+    The same bounds: the pieces of ``k != 0`` lie beyond ``±(2pi - PI_HI) > ±_NEAR``
+    and the pieces of ``k = 0`` are not shifted (the scan adds exactly 0).
+    """
+    i0 = al <= ah and ah >= xl and al <= xh
+    i1 = al <= ah and -al >= xl and -ah <= xh
+    if not (i0 or i1):
+        return EMPTY
+    lo = INF
+    hi = -INF
+    if i0:
+        lo = max(al, xl)
+        hi = min(ah, xh)
+    if i1:
+        lo = min(lo, max(-ah, xl))
+        hi = max(hi, min(-al, xh))
+    if lo > hi:
+        return EMPTY
+    return _z(lo), _z(hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _sin_rev_near(xl, xh, al, ah, b0, b1):
+    """:func:`_periodic_rev` of ``[al, ah] ∪ [b0, b1]`` (asin pieces) for X in [-_NEAR, _NEAR].
+
+    The same bounds: besides the unshifted pieces, only ``[b0, b1] - 2pi`` (within
+    ``[-3pi/2, -pi/2]``, its shift rounded outward as the scan does) can meet X, and it
+    is scanned before them for the lower bound, after them for the upper one.
+    """
+    cl_ = add_down(b0, -TWO_PI_HI)
+    ch_ = add_up(b1, -TWO_PI_LO)
+    im = b0 <= b1 and ch_ >= xl and cl_ <= xh
+    i0 = al <= ah and ah >= xl and al <= xh
+    i1 = b0 <= b1 and b1 >= xl and b0 <= xh
+    if not (im or i0 or i1):
+        return EMPTY
+    if im:
+        lo = max(cl_, xl)
+    else:
+        lo = INF
+        if i0:
+            lo = max(al, xl)
+        if i1:
+            lo = min(lo, max(b0, xl))
+    if i0 or i1:
+        hi = -INF
+        if i0:
+            hi = min(ah, xh)
+        if i1:
+            hi = max(hi, min(b1, xh))
+    else:
+        hi = min(ch_, xh)
+    if lo > hi:
+        return EMPTY
+    return _z(lo), _z(hi)
+
+
 @njit(cache=True, error_model="numpy")
 def sin_rev(cl, ch, xl, xh):
     """{x in X : sin(x) in C} (ITF1788 ``sinRevBin c x``), an outer enclosure.
@@ -850,6 +917,8 @@ def sin_rev(cl, ch, xl, xh):
     # pieces in one period: [asin cl, asin ch] and [pi - asin ch, pi - asin cl]
     b0 = sub_down(PI_LO, ah)
     b1 = sub_up(PI_HI, al)
+    if -_NEAR <= xl and xh <= _NEAR:
+        return _sin_rev_near(xl, xh, al, ah, b0, b1)
     return _periodic_rev(xl, xh, al, ah, b0, b1, 0.0)
 
 
@@ -867,6 +936,8 @@ def cos_rev(cl, ch, xl, xh):
         return xl, xh
     al, ah = acos_bounds(cl, ch)
     # pieces: [acos ch, acos cl] and [-acos cl, -acos ch]
+    if -_NEAR <= xl and xh <= _NEAR:
+        return _cos_rev_near(xl, xh, al, ah)
     return _periodic_rev(xl, xh, al, ah, -ah, -al, 0.0)
 
 

@@ -42,6 +42,7 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
+from ivpose.interval import core as _core
 from ivpose.interval.core import (
     add,
     cos,
@@ -389,6 +390,19 @@ def _lin_row_backward(T, s, h, M, row):
 
 
 @njit(cache=True, error_model="numpy")
+def _mul_rev_in(bl, bh, cl, ch, xl, xh):
+    """:func:`~ivpose.interval.core.mul_rev`, with its common case short.
+
+    When ``[b]`` excludes zero (cos and sin of the angles, usually) ``mul_rev`` is
+    ``[x] ∩ [c] / [b]``: its two-piece quotient has an empty second piece.
+    """
+    if (bl > 0.0 or bh < 0.0) and bl <= bh and cl <= ch and xl <= xh:
+        ql, qh = _core._div_nonzero(cl, ch, bl, bh)
+        return intersect(xl, xh, ql, qh)
+    return mul_rev(bl, bh, cl, ch, xl, xh)
+
+
+@njit(cache=True, error_model="numpy")
 def _narrows(xl, xh, yl, yh):
     """Whether ``[x] ∩ [y]`` may differ from ``[x]`` (True unless ``[y] ⊇ [x]``; True on NaN).
 
@@ -457,12 +471,25 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     bool
         False when the box is proved infeasible (empty).
     """
+    return _hc4_row(
+        lo, hi, np.ascontiguousarray(P).reshape((1, 3, 2)),
+        np.ascontiguousarray(ab).reshape((1, 4)), 0, M, t_rc, contract_attitude, scratch,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _hc4_row(lo, hi, P, AB, d, M, t_rc, contract_attitude, scratch):
+    """:func:`hc4_detection` of detection ``d`` of ``P`` (k, 3, 2), ``AB`` (k, 4).
+
+    The frame contractor's call: indexing the frame's arrays here, not slicing
+    them per detection, creates no array view per call.
+    """
     xl, xh, yl, yh, zl, zh = lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
     rl_, rh_, pl_, ph_, wl_, wh_ = lo[3], hi[3], lo[4], hi[4], lo[5], hi[5]
     # ---- forward
-    d1l, d1h = sub(P[0, 0], P[0, 1], xl, xh)
-    d2l, d2h = sub(P[1, 0], P[1, 1], yl, yh)
-    d3l, d3h = sub(P[2, 0], P[2, 1], zl, zh)
+    d1l, d1h = sub(P[d, 0, 0], P[d, 0, 1], xl, xh)
+    d2l, d2h = sub(P[d, 1, 0], P[d, 1, 1], yl, yh)
+    d3l, d3h = sub(P[d, 2, 0], P[d, 2, 1], zl, zh)
     trig, key, h, s, T = scratch
     update_trig(lo, hi, trig, key)
     csl, csh = trig[4, 0], trig[4, 1]
@@ -505,11 +532,11 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     if is_empty(Zl, Zh) or Zh <= 0.0:
         return False
     Al, Ah = div(T[0, 0], T[0, 1], Zl, Zh)
-    Al, Ah = intersect(Al, Ah, ab[0], ab[1])
+    Al, Ah = intersect(Al, Ah, AB[d, 0], AB[d, 1])
     if is_empty(Al, Ah):
         return False
     Bl, Bh = div(T[1, 0], T[1, 1], Zl, Zh)
-    Bl, Bh = intersect(Bl, Bh, ab[2], ab[3])
+    Bl, Bh = intersect(Bl, Bh, AB[d, 2], AB[d, 3])
     if is_empty(Bl, Bh):
         return False
     # ---- backward through the projection
@@ -519,8 +546,8 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     ql, qh = mul(Bl, Bh, Zl, Zh)
     nT1 = _narrows(T[1, 0], T[1, 1], ql, qh)
     T[1, 0], T[1, 1] = intersect(T[1, 0], T[1, 1], ql, qh)
-    Zl, Zh = mul_rev(Al, Ah, T[0, 0], T[0, 1], Zl, Zh)
-    Zl, Zh = mul_rev(Bl, Bh, T[1, 0], T[1, 1], Zl, Zh)
+    Zl, Zh = _mul_rev_in(Al, Ah, T[0, 0], T[0, 1], Zl, Zh)
+    Zl, Zh = _mul_rev_in(Bl, Bh, T[1, 0], T[1, 1], Zl, Zh)
     if is_empty(T[0, 0], T[0, 1]) or is_empty(T[1, 0], T[1, 1]) or is_empty(Zl, Zh):
         return False
     nT2 = _narrows(T[2, 0], T[2, 1], Zl, Zh)
@@ -555,24 +582,24 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     n10 = _narrows(m10l, m10h, tmpl, tmph)
     m10l, m10h = intersect(m10l, m10h, tmpl, tmph)
     if n12:
-        f3l, f3h = mul_rev(crl, crh, m12l, m12h, f3l, f3h)
+        f3l, f3h = _mul_rev_in(crl, crh, m12l, m12h, f3l, f3h)
     if n10:
-        f3l, f3h = mul_rev(srl, srh, m10l, m10h, f3l, f3h)
+        f3l, f3h = _mul_rev_in(srl, srh, m10l, m10h, f3l, f3h)
     if n11:
-        e2l, e2h = mul_rev(srl, srh, m11l, m11h, e2l, e2h)
+        e2l, e2h = _mul_rev_in(srl, srh, m11l, m11h, e2l, e2h)
     if n9:
-        e2l, e2h = mul_rev(crl, crh, m9l, m9h, e2l, e2h)
+        e2l, e2h = _mul_rev_in(crl, crh, m9l, m9h, e2l, e2h)
     if is_empty(f3l, f3h) or is_empty(e2l, e2h) or is_empty(m11l, m11h) or is_empty(m9l, m9h):
         return False
     if contract_attitude:
         if n12:
-            crl, crh = mul_rev(f3l, f3h, m12l, m12h, crl, crh)
+            crl, crh = _mul_rev_in(f3l, f3h, m12l, m12h, crl, crh)
         if n9:
-            crl, crh = mul_rev(e2l, e2h, m9l, m9h, crl, crh)
+            crl, crh = _mul_rev_in(e2l, e2h, m9l, m9h, crl, crh)
         if n10:
-            srl, srh = mul_rev(f3l, f3h, m10l, m10h, srl, srh)
+            srl, srh = _mul_rev_in(f3l, f3h, m10l, m10h, srl, srh)
         if n11:
-            srl, srh = mul_rev(e2l, e2h, m11l, m11h, srl, srh)
+            srl, srh = _mul_rev_in(e2l, e2h, m11l, m11h, srl, srh)
         rl_, rh_ = cos_rev(crl, crh, rl_, rh_)
         rl_, rh_ = sin_rev(srl, srh, rl_, rh_)
         if is_empty(rl_, rh_):
@@ -593,24 +620,24 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     if is_empty(m7l, m7h) or is_empty(m8l, m8h) or is_empty(m5l, m5h) or is_empty(m6l, m6h):
         return False
     if n8:
-        d3l, d3h = mul_rev(ctl, cth, m8l, m8h, d3l, d3h)
+        d3l, d3h = _mul_rev_in(ctl, cth, m8l, m8h, d3l, d3h)
     if n6:
-        d3l, d3h = mul_rev(stl, sth, m6l, m6h, d3l, d3h)
+        d3l, d3h = _mul_rev_in(stl, sth, m6l, m6h, d3l, d3h)
     if n7:
-        e1l, e1h = mul_rev(stl, sth, m7l, m7h, e1l, e1h)
+        e1l, e1h = _mul_rev_in(stl, sth, m7l, m7h, e1l, e1h)
     if n5:
-        e1l, e1h = mul_rev(ctl, cth, m5l, m5h, e1l, e1h)
+        e1l, e1h = _mul_rev_in(ctl, cth, m5l, m5h, e1l, e1h)
     if is_empty(d3l, d3h) or is_empty(e1l, e1h):
         return False
     if contract_attitude:
         if n8:
-            ctl, cth = mul_rev(d3l, d3h, m8l, m8h, ctl, cth)
+            ctl, cth = _mul_rev_in(d3l, d3h, m8l, m8h, ctl, cth)
         if n5:
-            ctl, cth = mul_rev(e1l, e1h, m5l, m5h, ctl, cth)
+            ctl, cth = _mul_rev_in(e1l, e1h, m5l, m5h, ctl, cth)
         if n6:
-            stl, sth = mul_rev(d3l, d3h, m6l, m6h, stl, sth)
+            stl, sth = _mul_rev_in(d3l, d3h, m6l, m6h, stl, sth)
         if n7:
-            stl, sth = mul_rev(e1l, e1h, m7l, m7h, stl, sth)
+            stl, sth = _mul_rev_in(e1l, e1h, m7l, m7h, stl, sth)
         pl_, ph_ = cos_rev(ctl, cth, pl_, ph_)
         pl_, ph_ = sin_rev(stl, sth, pl_, ph_)
         if is_empty(pl_, ph_):
@@ -631,23 +658,23 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     if is_empty(m4l, m4h) or is_empty(m3l, m3h) or is_empty(m1l, m1h) or is_empty(m2l, m2h):
         return False
     if n4:
-        d2l, d2h = mul_rev(csl, csh, m4l, m4h, d2l, d2h)
+        d2l, d2h = _mul_rev_in(csl, csh, m4l, m4h, d2l, d2h)
     if n2:
-        d2l, d2h = mul_rev(snl, snh, m2l, m2h, d2l, d2h)
+        d2l, d2h = _mul_rev_in(snl, snh, m2l, m2h, d2l, d2h)
     if n3:
-        d1l, d1h = mul_rev(snl, snh, m3l, m3h, d1l, d1h)
+        d1l, d1h = _mul_rev_in(snl, snh, m3l, m3h, d1l, d1h)
     if n1:
-        d1l, d1h = mul_rev(csl, csh, m1l, m1h, d1l, d1h)
+        d1l, d1h = _mul_rev_in(csl, csh, m1l, m1h, d1l, d1h)
     if is_empty(d1l, d1h) or is_empty(d2l, d2h):
         return False
     if n4:
-        csl, csh = mul_rev(d2l, d2h, m4l, m4h, csl, csh)
+        csl, csh = _mul_rev_in(d2l, d2h, m4l, m4h, csl, csh)
     if n1:
-        csl, csh = mul_rev(d1l, d1h, m1l, m1h, csl, csh)
+        csl, csh = _mul_rev_in(d1l, d1h, m1l, m1h, csl, csh)
     if n3:
-        snl, snh = mul_rev(d1l, d1h, m3l, m3h, snl, snh)
+        snl, snh = _mul_rev_in(d1l, d1h, m3l, m3h, snl, snh)
     if n2:
-        snl, snh = mul_rev(d2l, d2h, m2l, m2h, snl, snh)
+        snl, snh = _mul_rev_in(d2l, d2h, m2l, m2h, snl, snh)
     # projecting cos/sin back onto yaw is the costliest step; when the backward
     # pass did not narrow them it cannot narrow yaw either, so skip it
     if csl != trig[4, 0] or csh != trig[4, 1]:
@@ -657,11 +684,11 @@ def hc4_detection(lo, hi, P, ab, M, t_rc, contract_attitude, scratch):
     if is_empty(wl_, wh_):
         return False
     # ---- backward through d = P - t
-    tmpl, tmph = sub(P[0, 0], P[0, 1], d1l, d1h)
+    tmpl, tmph = sub(P[d, 0, 0], P[d, 0, 1], d1l, d1h)
     xl, xh = intersect(xl, xh, tmpl, tmph)
-    tmpl, tmph = sub(P[1, 0], P[1, 1], d2l, d2h)
+    tmpl, tmph = sub(P[d, 1, 0], P[d, 1, 1], d2l, d2h)
     yl, yh = intersect(yl, yh, tmpl, tmph)
-    tmpl, tmph = sub(P[2, 0], P[2, 1], d3l, d3h)
+    tmpl, tmph = sub(P[d, 2, 0], P[d, 2, 1], d3l, d3h)
     zl, zh = intersect(zl, zh, tmpl, tmph)
     if is_empty(xl, xh) or is_empty(yl, yh) or is_empty(zl, zh):
         return False
@@ -1055,7 +1082,7 @@ def contract_frame_box(
                     alive = False
                     break
                 continue
-            if not hc4_detection(bl, bh, P[j], AB[j], M, t_rc, contract_attitude, scratch):
+            if not _hc4_row(bl, bh, P, AB, j, M, t_rc, contract_attitude, scratch):
                 alive = False
                 break
         if alive and use_c and centred == 1:
