@@ -29,7 +29,7 @@ def bench_command(
     """Benchmarks, measured side by side in one run (ours vs codac)."""
     from rich.console import Console
 
-    console = Console(width=max(Console().width, 130))  # wide tables stay readable
+    console = Console(width=max(Console().width, 170))  # wide tables stay readable
     from ivpose.bench.flight import pin_to_one_core
 
     parts = ("all", "interval", "frame", "flight", "process", "tightness")
