@@ -147,8 +147,8 @@ def scale(c: float, al, ah):
 
 
 @njit(cache=True, error_model="numpy")
-def _div_nonzero(al, ah, bl, bh):
-    """Quotient when ``b`` excludes zero (``bl > 0`` or ``bh < 0``).
+def div_nonzero(al, ah, bl, bh):
+    """``[a] / [b]`` when ``[b]`` excludes zero (``bl > 0`` or ``bh < 0``; the caller checks).
 
     Sign-case table, so that no endpoint quotient is ``inf / inf``: the
     finite bound of ``b`` next to zero is the one dividing an unbounded
@@ -180,7 +180,7 @@ def div_parts(al, ah, bl, bh):
     if is_empty(al, ah) or is_empty(bl, bh) or (bl == 0.0 and bh == 0.0):
         return e, -e, e, -e
     if bl > 0.0 or bh < 0.0:
-        lo, hi = _div_nonzero(al, ah, bl, bh)
+        lo, hi = div_nonzero(al, ah, bl, bh)
         return lo, hi, e, -e
     # 0 in b, b != [0, 0]: only the non-zero b count
     if al == 0.0 and ah == 0.0:

@@ -42,12 +42,12 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
-from ivpose.interval import core as _core
 from ivpose.interval.core import (
     add,
     cos,
     cos_rev,
     div,
+    div_nonzero,
     intersect,
     is_empty,
     mul,
@@ -397,7 +397,7 @@ def _mul_rev_in(bl, bh, cl, ch, xl, xh):
     ``[x] ∩ [c] / [b]``: its two-piece quotient has an empty second piece.
     """
     if (bl > 0.0 or bh < 0.0) and bl <= bh and cl <= ch and xl <= xh:
-        ql, qh = _core._div_nonzero(cl, ch, bl, bh)
+        ql, qh = div_nonzero(cl, ch, bl, bh)
         return intersect(xl, xh, ql, qh)
     return mul_rev(bl, bh, cl, ch, xl, xh)
 
