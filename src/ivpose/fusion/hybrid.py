@@ -181,9 +181,7 @@ class DomainConstraint:
                 if _bounded(lo, hi):
                     ekf = _from_domain(self.camera, self.config, lo, hi)
                     info["hybrid_reinit"] = 1
-            elif np.all((lo <= ekf.x) & (ekf.x <= hi)):
-                pass  # inside without turning the angles: no gap (a shortcut of outside)
-            else:
+            elif not np.all((lo <= ekf.x) & (ekf.x <= hi)):  # inside: no gap, outside not needed
                 gap, proj = outside(ekf.x, lo, hi)
                 sd = np.sqrt(np.clip(np.diag(ekf.P), 0.0, None))
                 if np.any(gap > self.n_sigma * sd):
