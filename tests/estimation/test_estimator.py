@@ -104,6 +104,22 @@ def test_lp_option_narrows_the_domains_and_keeps_the_truth(clean_flight, clean_r
         assert w_lp[axis] < 0.97 * w_default[axis], axis
 
 
+def test_rel_tol_trades_contraction_for_width_and_keeps_the_truth(clean_flight, clean_runs):
+    """``EstimatorConfig(rel_tol=0.05)``, the image-only solver's threshold: more sweeps
+    per box, so more HC4 work, and domains no wider on average than the default's (0.2);
+    both hold the truth at every ok epoch."""
+    epochs, _ = run_flight(clean_flight, EstimatorConfig(rel_tol=0.05))
+    assert EstimatorConfig().rel_tol == 0.2
+    assert _not_contained(clean_flight, epochs) == []
+    w_tight = score(clean_flight, epochs).mean_width
+    w_default = score(clean_flight, clean_runs[0]).mean_width
+    assert sum(w_tight[a] / w_default[a] for a in ("x", "y", "yaw")) < 3.0
+    with pytest.raises(ValueError):
+        EstimatorConfig(rel_tol=1.0)
+    with pytest.raises(ValueError):
+        EstimatorConfig(rel_tol=-0.1)
+
+
 @pytest.mark.parametrize("scenario", ["distorted", "sparse"])
 @pytest.mark.slow
 def test_other_clean_scenarios_are_sound(scenario):

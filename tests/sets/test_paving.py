@@ -232,7 +232,11 @@ def test_contains_uses_the_angle_rule() -> None:
 
 
 def test_relaxed_hull_paving_is_sound_and_not_tighter() -> None:
-    """relax > 1 settles directions earlier: a hull that still contains the exact one."""
+    """relax > 1 settles directions earlier: fewer contractions, a hull no narrower.
+
+    Which box decides a face depends on the order of the splits, so a face of the
+    relaxed hull may sit inside the exact one, but by less than its ε.
+    """
     from ivpose.estimation.frame import prior_box
     from ivpose.model.camera import Camera
     from ivpose.sets.contractors import CtcFrame, FrameData
@@ -250,7 +254,10 @@ def test_relaxed_hull_paving_is_sound_and_not_tighter() -> None:
     assert fast.contains(truth) and exact.contains(truth)
     assert fast.n_contractions < exact.n_contractions
     (el, eh), (fl, fh) = exact.hull(), fast.hull()
-    assert np.all(fl[[0, 1, 5]] <= el[[0, 1, 5]]) and np.all(fh[[0, 1, 5]] >= eh[[0, 1, 5]])
+    axes = [0, 1, 5]
+    assert np.all((fh - fl)[axes] >= (eh - el)[axes])
+    assert np.all(fl[axes] <= el[axes] + DEFAULT_EPS[axes])
+    assert np.all(fh[axes] >= eh[axes] - DEFAULT_EPS[axes])
     with pytest.raises(ValueError):
         hull_paving(ctc, lo, hi, DEFAULT_EPS, relax=0.5)
 
@@ -280,3 +287,33 @@ def test_shaving_and_relative_eps_tighten_the_hull() -> None:
     for bad in ({"shave": -1}, {"shave": 1.5}, {"eps_rel": -0.1}, {"shave_frac": 1.0}):
         with pytest.raises(ValueError):
             hull_paving(ctc, lo, hi, DEFAULT_EPS, **bad)
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_lazy_hull_paver_matches_outer_sivia(seed: int) -> None:
+    """The hull paver contracts a bisection's half only when it reaches a face of the hull.
+
+    Its hull is OuterSIVIA's at the same ε (OuterSIVIA contracts every box) up to the
+    order of the splits (a quarter of ε on each face here; on these frames they are
+    equal), it contains the truth, and it costs a fraction of OuterSIVIA's contractions.
+    """
+    from ivpose.estimation.frame import prior_box
+    from ivpose.model.camera import Camera
+    from ivpose.sets.contractors import CtcFrame, FrameData
+    from ivpose.sets.paving import hull_paving
+
+    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
+    pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])
+    truth = np.array([0.1, -0.2, 1.0, 0.01, -0.02, 0.05])
+    rng = np.random.default_rng(seed)
+    uv = cam.project(truth, pts) + rng.uniform(-4.0, 4.0, (5, 2))
+    ctc = CtcFrame(FrameData.build(cam, pts, uv, 4.5, 0.001))
+    lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
+    lazy = hull_paving(ctc, lo, hi, DEFAULT_EPS)
+    full = outer_sivia(ctc, lo, hi, DEFAULT_EPS)
+    assert lazy.contains(truth) and full.contains(truth)
+    assert 3 * lazy.n_contractions < full.n_contractions
+    (a_lo, a_hi), (b_lo, b_hi) = lazy.hull(), full.hull()
+    axes = [0, 1, 5]
+    assert np.all(np.abs(a_lo - b_lo)[axes] <= 0.25 * DEFAULT_EPS[axes])
+    assert np.all(np.abs(a_hi - b_hi)[axes] <= 0.25 * DEFAULT_EPS[axes])

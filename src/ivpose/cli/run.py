@@ -73,6 +73,12 @@ def run_command(
     shave: int | None = typer.Option(
         None, "--shave", help="Slices shaved off each final extreme box per face (0: off)."
     ),
+    rel_tol: float | None = typer.Option(
+        None,
+        "--rel-tol",
+        help="Fixpoint threshold of the frame contractor: sweeps stop when no coordinate "
+        "shrinks by more than this fraction of its width (default 0.2).",
+    ),
     lp: bool = typer.Option(
         False,
         "--lp",
@@ -107,6 +113,7 @@ def run_command(
             hull_relax=hull_relax,
             **({} if eps_rel is None else {"eps_rel": eps_rel}),
             **({} if shave is None else {"shave": shave}),
+            **({} if rel_tol is None else {"rel_tol": rel_tol}),
             lp=lp,
         )
         check_run_size(ds, config)
@@ -158,6 +165,7 @@ def run_command(
         "hybrid_wall_s": hybrid_s,
         "eps_rel": config.eps_rel,
         "shave": config.shave,
+        "rel_tol": config.rel_tol,
         "lp": config.lp,
         "warmup_s": warmup_s,
     }

@@ -50,7 +50,7 @@ from enum import Enum
 
 import numpy as np
 
-from ivpose.estimation.frame import FRAME_REL_TOL, solve_frame_data
+from ivpose.estimation.frame import solve_frame_data
 from ivpose.estimation.prediction import Predictor, _row_boxes
 from ivpose.estimation.relaxed import (
     RELAXED_EPS_FACTOR,
@@ -113,6 +113,10 @@ class FaultPolicy(str, Enum):
 
 
 EMPTY_PAVING = Subpaving(np.empty((0, 6)), np.empty((0, 6)))
+#: Fixpoint threshold of the frame contractor in the estimator (relative shrink per
+#: sweep): 0.2 instead of the image-only solver's 0.05 costs 15-17 % less loop time for
+#: domains about 1 % wider (docs/estimator.md, "Whole process", has the table).
+ESTIMATOR_REL_TOL = 0.2
 #: Most predict epochs one run may emit: each costs about 4 kB of memory while
 #: the result folder is written, so this keeps a run under 1 GB (66 min of
 #: flight at the default 50 Hz; the paper's 77 s flight has 3850).
@@ -174,6 +178,11 @@ class EstimatorConfig:
     shave : int
         Slices shaved off each face's final extreme box (0: off); see
         :func:`ivpose.sets.paving.hull_paving` and docs/solver.md.
+    rel_tol : float
+        Fixpoint threshold of the frame contractor on each box: its sweeps
+        stop when no coordinate shrinks by more than this fraction of its
+        width (:data:`ESTIMATOR_REL_TOL`; the image-only solver's is
+        ``frame.FRAME_REL_TOL``). Any value keeps every feasible pose.
     lp : bool
         LP contraction of the final extreme boxes of the hull paver
         (:mod:`ivpose.sets.linear`): hulls within ~10 % of the feasible set,
@@ -195,8 +204,11 @@ class EstimatorConfig:
     shave: int = DEFAULT_SHAVE
     q_guard: int = 1
     lp: bool = DEFAULT_LP
+    rel_tol: float = ESTIMATOR_REL_TOL
 
     def __post_init__(self) -> None:
+        if not (0.0 <= self.rel_tol < 1.0):
+            raise ValueError("rel_tol must be in [0, 1)")
         if not self.hull_relax >= 1.0:
             raise ValueError("hull_relax must be >= 1")
         if not (0.0 <= self.eps_rel < 1.0):
@@ -505,7 +517,7 @@ class Estimator:
 
     def _contractor(self, t: float, data: FrameData) -> Contractor:
         """The image's constraints: the frame contractor, ∩ the position-fix box if any."""
-        ctc: Contractor = CtcFrame(data, rel_tol=FRAME_REL_TOL)
+        ctc: Contractor = CtcFrame(data, rel_tol=self.config.rel_tol)
         fix = self._fix_box(t)
         if fix is not None:
             ctc = ctc & CtcBox(*fix)

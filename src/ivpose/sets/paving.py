@@ -173,13 +173,14 @@ def _grow_flags(a, n, size):
 
 
 @njit(cache=True, error_model="numpy")
-def _remove_box(j, n, lo, hi, final, shaved, lp_done):
+def _remove_box(j, n, lo, hi, final, fresh, shaved, lp_done):
     """Remove box ``j`` of the ``n`` live ones (the last moves into its slot); the new ``n``."""
     n -= 1
     if j != n:
         lo[j] = lo[n]
         hi[j] = hi[n]
         final[j] = final[n]
+        fresh[j] = fresh[n]
         shaved[j] = shaved[n]
         lp_done[j] = lp_done[n]
     return n
@@ -265,8 +266,11 @@ def _hull_paver_kernel(
 
     Directions are the lower and upper bounds of every bisectable
     coordinate. The box with the most extreme bound in a direction is
-    bisected and both halves contracted, until in every direction the
-    extreme box is final (narrower than ε). Boxes inside the hull are left
+    bisected, until in every direction the extreme box is final (narrower
+    than ε). The halves of a bisection are contracted lazily: a box is
+    contracted when it is first the extreme box of some direction, so a half
+    that never reaches the hull's faces is never contracted (an uncontracted
+    box still covers its feasible points). Boxes inside the hull are left
     unsplit: the pool stays an outer subpaving of the feasible set (every
     feasible point is in some box), and its hull is the one OuterSIVIA would
     give at the same ε, at a fraction of the contractions.
@@ -289,6 +293,8 @@ def _hull_paver_kernel(
     lo = np.empty((size, dim))
     hi = np.empty((size, dim))
     final = np.zeros(size, dtype=np.bool_)
+    # fresh: a bisection's child not contracted yet (contracted when it is first extreme)
+    fresh = np.zeros(size, dtype=np.bool_)
     lo[0] = prior_lo
     hi[0] = prior_hi
     work = new_frame_work()
@@ -327,6 +333,7 @@ def _hull_paver_kernel(
             hi = _grow_rows(hi, n, size)
             shaved = _grow_rows(shaved, n, size)
             final = _grow_flags(final, n, size)
+            fresh = _grow_flags(fresh, n, size)
             lp_done = _grow_flags(lp_done, n, size)
         progressed = False
         if eps_rel > 0.0:
@@ -341,12 +348,27 @@ def _hull_paver_kernel(
                     changed = True
             if changed:
                 for i in range(n):
-                    final[i] = _split_dim(lo[i], hi[i], eps_now) < 0
+                    final[i] = not fresh[i] and _split_dim(lo[i], hi[i], eps_now) < 0
         for k in range(dim):
             if math.isinf(eps[k]):
                 continue
             for side in range(2):
                 j = _extreme_box(lo, hi, final, n, k, side, eps_now)
+                while j >= 0 and fresh[j]:
+                    ok = _contract_row(
+                        lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
+                        inner_sweeps, centred, work,
+                    )  # fmt: skip
+                    n_ctc += 1
+                    progressed = True
+                    if ok:
+                        fresh[j] = False
+                        final[j] = _split_dim(lo[j], hi[j], eps_now) < 0
+                    else:
+                        n = _remove_box(j, n, lo, hi, final, fresh, shaved, lp_done)
+                        if n == 0:
+                            return lo[:0], hi[:0], n_ctc, False
+                    j = _extreme_box(lo, hi, final, n, k, side, eps_now)
                 if j < 0:
                     continue
                 if final[j] and lp and not lp_done[j] and q == 0:
@@ -354,7 +376,7 @@ def _hull_paver_kernel(
                     n_ctc += 1
                     progressed = True
                     if not lp_contract(lo[j], hi[j], P, AB, M, t_rc, lp_dims, lps):
-                        n = _remove_box(j, n, lo, hi, final, shaved, lp_done)
+                        n = _remove_box(j, n, lo, hi, final, fresh, shaved, lp_done)
                         if n == 0:
                             return lo[:0], hi[:0], n_ctc, False
                     continue
@@ -404,32 +426,18 @@ def _hull_paver_kernel(
                     truncated = True
                     continue
                 mid = 0.5 * (lo[j, s] + hi[j, s])
-                # children: j keeps the lower half, n gets the upper half
+                # children: j keeps the lower half, n gets the upper half; both are
+                # contracted when they are first extreme in some direction
                 lo[n] = lo[j]
                 hi[n] = hi[j]
                 hi[j, s] = mid
                 lo[n, s] = mid
-                ok = _contract_row(
-                    lo, hi, j, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                    inner_sweeps, centred, work,
-                )  # fmt: skip
-                ok2 = _contract_row(
-                    lo, hi, n, P, AB, RAY, M, t_rc, rel_tol, sweeps, bearing, attitude, q,
-                    inner_sweeps, centred, work,
-                )  # fmt: skip
-                n_ctc += 2
-                final[n] = ok2 and _split_dim(lo[n], hi[n], eps_now) < 0
-                shaved[n] = 0
-                lp_done[n] = False
-                lp_done[j] = False
-                if ok2:
-                    n += 1
-                if ok:
-                    final[j] = _split_dim(lo[j], hi[j], eps_now) < 0
-                else:
-                    n = _remove_box(j, n, lo, hi, final, shaved, lp_done)
-                    if n == 0:
-                        return lo[:0], hi[:0], n_ctc, False
+                for c in (j, n):
+                    fresh[c] = True
+                    final[c] = False
+                    shaved[c] = 0
+                    lp_done[c] = False
+                n += 1
                 progressed = True
         if not progressed:
             break
