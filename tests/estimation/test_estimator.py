@@ -265,6 +265,22 @@ def test_point_estimate_and_predict_times():
     assert np.allclose(np.diff(times), 0.02)
 
 
+def test_point_estimate_is_the_wrapped_centre_bit_for_bit():
+    """The float-loop ``point_estimate`` equals centre + ``wrap_angle`` of numpy, bit for bit."""
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        lo = rng.uniform(-50.0, 50.0, 6) * rng.choice([1e-9, 1.0, 1e6], 6)
+        hi = lo + rng.uniform(0.0, 10.0, 6)
+        ref = 0.5 * (lo + hi)
+        ref[3:] = wrap_angle(ref[3:])
+        assert np.array_equal(point_estimate(lo, hi), ref)
+    for bad in (np.inf, -np.inf, np.nan):
+        lo = np.zeros(6)
+        lo[rng.integers(6)] = bad
+        assert point_estimate(lo, np.ones(6)) is None
+        assert point_estimate(np.zeros(6), -lo) is None
+
+
 def test_config_rejects_bad_values():
     with pytest.raises(ValueError):
         EstimatorConfig(fault_policy="ignore")

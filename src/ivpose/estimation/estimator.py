@@ -62,7 +62,7 @@ from ivpose.estimation.relaxed import (
 )
 from ivpose.estimation.sensors import SensorRows
 from ivpose.interval.fpu import round_to_nearest
-from ivpose.model.angles import intersect_boxes, recentre_box, wrap_angle
+from ivpose.model.angles import ANGLES, TWO_PI, intersect_boxes, recentre_box
 from ivpose.model.bounds import Bounds
 from ivpose.model.camera import Camera
 from ivpose.model.epoch import Epoch, EpochKind, EpochStatus
@@ -234,10 +234,13 @@ class EstimatorConfig:
 
 def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
     """Centre of the hull (angles wrapped to [-π, π)), or None when a bound is infinite."""
-    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+    # on Python floats: a predict epoch's estimate at a third of numpy's per-call cost,
+    # the same bits as ``wrap_angle`` (``%`` floors in both)
+    if not all(map(math.isfinite, lo.tolist() + hi.tolist())):
         return None
     est = 0.5 * (lo + hi)
-    est[3:] = wrap_angle(est[3:])
+    for c in ANGLES:
+        est[c] = (float(est[c]) + math.pi) % TWO_PI - math.pi
     return est
 
 
