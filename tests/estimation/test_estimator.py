@@ -324,3 +324,63 @@ def test_live_estimator_keeps_only_the_rows_it_can_still_use():
     assert len(ds.velocity) > 1000  # the flight has many more rows than the buffers keep
     assert max(n for n, _ in sizes) < 4 * rows_per_frame + 40
     assert max(n for _, n in sizes) < 4 * rows_per_frame + 40
+
+
+def _live_epochs(ds, config):
+    """The epochs of a live loop: rows fed up to each time, then one ``predict`` or ``update``."""
+    est = Estimator.for_flight(ds, config)
+    feed = FlightFeed(ds, est)
+    out = []
+    for i in range(ds.n_frames):
+        t = float(ds.frame_t[i])
+        if i > 0 and est.has_domain:
+            for tp in predict_times(float(ds.frame_t[i - 1]), t, config.predict_rate):
+                feed.until(tp)
+                out.append(est.predict(tp))
+        feed.until(t)
+        ids, uv = ds.detections[i]
+        out.append(est.update(t, Detections(ids, uv), int(ds.frame_ids[i])))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("flight", "policy"),
+    [("roll", "restart"), ("roll", "relax"), ("paper", "restart"), ("paper", "guard")],
+)
+def test_batched_predict_epochs_equal_the_live_ones_bit_for_bit(flight, policy):
+    """``flight_epochs`` computes each gap's predict epochs in one pass (``predict_many``,
+    the rows fed up to the gap's last one): the same epochs, bit for bit, as one
+    ``predict(tp)`` per time with the rows fed up to each ``tp``, also when the roll
+    crosses ±π (recentred by 2π between predict epochs) and with faults (``paper``)."""
+    if flight == "roll":
+        ds = _roll_through_pi_flight()
+    else:
+        ds = simulate("paper", seed=1, duration=8.0)
+    config = EstimatorConfig(fault_policy=policy, predict_rate=20)
+    batched = list(flight_epochs(ds, config))
+    live = _live_epochs(ds, config)
+    assert len(batched) == len(live) > ds.n_frames
+    shifted = 0
+    for a, b in zip(batched, live, strict=True):
+        key = ("t", "kind", "status", "frame", "extra")
+        assert [getattr(a, k) for k in key] == [getattr(b, k) for k in key]
+        for x, y in ((a.lo, b.lo), (a.hi, b.hi), (a.estimate, b.estimate)):
+            assert (x is None and y is None) or np.array_equal(x, y)
+        shifted += a.kind == "predict" and a.lo[3] < 0.0 < ds.attitude[0, 1]
+    assert flight != "roll" or shifted > 0  # some predict epochs were recentred past +π
+
+
+def test_propagate_path_checks_its_times():
+    ds = simulate("paper-clean", seed=0, duration=1.0)
+    est = Estimator.for_flight(ds, EstimatorConfig())
+    FlightFeed(ds, est).until(1.0)
+    lo, hi = np.zeros(6), np.full(6, 0.1)
+    with pytest.raises(ValueError, match="increase"):
+        est.predictor.propagate_path(lo, hi, 0.5, [0.6, 0.6])
+    with pytest.raises(ValueError, match="increase"):
+        est.predictor.propagate_path(lo, hi, 0.5, [0.4])
+    with pytest.raises(ValueError, match="finite"):
+        est.predictor.propagate_path(lo, hi, 0.5, [np.nan])
+    out_lo, out_hi = est.predictor.propagate_path(lo, hi, 0.5, [0.6, 0.7])
+    one_lo, one_hi = est.predictor.propagate(lo, hi, 0.5, 0.6)
+    assert np.array_equal(out_lo[0], one_lo) and np.array_equal(out_hi[0], one_hi)

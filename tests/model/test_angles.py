@@ -109,6 +109,24 @@ def test_recentre_angles_keeps_every_angle_for_many_turns(k: int) -> None:
         assert np.array_equal(lo[:3], before_lo[:3]) and np.array_equal(hi[:3], before_hi[:3])
 
 
+@settings(max_examples=400, deadline=None, derandomize=True, database=None)
+@given(
+    centre=st.one_of(
+        st.floats(-40.0, 40.0), st.floats(-1e15, 1e15), st.sampled_from([math.pi, -math.pi])
+    ),
+    width=st.floats(0.0, 7.0),
+    other=st.sampled_from([0.0, math.inf, -math.inf]),
+)
+def test_compiled_recentre_box_is_recentre_box_bit_for_bit(centre, width, other) -> None:
+    """``recentre_box_kernel`` (the predictor's compiled pass) = ``recentre_box``, to the bit."""
+    lo = np.array([0.0, 0.0, 0.0, centre - width / 2, 0.1 + other, centre])
+    hi = np.array([1.0, 1.0, 1.0, centre + width / 2, 0.2 + abs(other), centre + width])
+    a_lo, a_hi, b_lo, b_hi = lo.copy(), hi.copy(), lo.copy(), hi.copy()
+    recentre_angles(a_lo, a_hi)
+    angles.recentre_box_kernel(b_lo, b_hi)
+    assert np.array_equal(a_lo, b_lo) and np.array_equal(a_hi, b_hi)
+
+
 def test_recentre_leaves_centred_and_unbounded_intervals_unchanged() -> None:
     assert angles.recentre(-3.0, 3.1) == (-3.0, 3.1)
     assert angles.recentre(-math.inf, 1.0) == (-math.inf, 1.0)

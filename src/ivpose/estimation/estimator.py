@@ -341,6 +341,38 @@ class Estimator:
         )
 
     @round_to_nearest
+    def predict_many(self, times: list[float]) -> list[Epoch]:
+        """:meth:`predict` at each of ``times`` (increasing), the same epochs in one compiled pass.
+
+        The domain is propagated from one time to the next as successive
+        :meth:`predict` calls do (:meth:`Predictor.propagate_path`); times not
+        after the current domain's fall back to them.
+        """
+        if not self.has_domain or not self.config.use_prediction or not times:
+            return []
+        if self.predictor is None or self.t is None or not times[0] > self.t:
+            epochs = (self.predict(t) for t in times)
+            return [e for e in epochs if e is not None]
+        out_lo, out_hi = self.predictor.propagate_path(self.lo, self.hi, self.t, times)
+        self.lo, self.hi, self.t = out_lo[-1].copy(), out_hi[-1].copy(), float(times[-1])
+        extra = self._integrity() if self.config.fault_policy.relaxed else {}
+        return [
+            Epoch(
+                t=float(t),
+                frame=None,
+                kind=EpochKind.PREDICT,
+                status=EpochStatus.OK,
+                n_landmarks=0,
+                n_boxes=1,
+                lo=lo,
+                hi=hi,
+                estimate=point_estimate(lo, hi),
+                extra=dict(extra),
+            )
+            for t, lo, hi in zip(times, out_lo, out_hi, strict=True)
+        ]
+
+    @round_to_nearest
     def update(self, t: float, detections: Detections, frame: int | None = None) -> Epoch:
         """Set inversion at an image epoch.
 
@@ -613,9 +645,13 @@ def predict_times(t0: float, t1: float, rate: float) -> list[float]:
 def flight_epochs(flight: Dataset, config: EstimatorConfig | None = None) -> Iterator[Epoch]:
     """All epochs of a recorded flight in time order, fed to an :class:`Estimator`.
 
-    Before each epoch at time ``t`` the estimator receives the rows with
-    time ``<= t`` it has not seen, as a live system would; predict epochs
-    come at ``predict_rate`` between images.
+    Before each image epoch at time ``t`` the estimator receives the rows
+    with time ``<= t`` it has not seen, as a live system would; predict
+    epochs come at ``predict_rate`` between images, computed together
+    (:meth:`Estimator.predict_many`) once the rows up to the last of them
+    are in: a predict epoch at ``tp`` integrates only the velocity rows
+    before ``tp``, so they are the epochs of ``predict(tp)`` calls with the
+    rows fed up to each ``tp``.
     """
     est = Estimator.for_flight(flight, config)
     cfg = est.config
@@ -623,11 +659,12 @@ def flight_epochs(flight: Dataset, config: EstimatorConfig | None = None) -> Ite
     for i in range(flight.n_frames):
         t = float(flight.frame_t[i])
         if i > 0 and cfg.predict_rate > 0 and est.has_domain and cfg.use_prediction:
-            for tp in predict_times(float(flight.frame_t[i - 1]), t, cfg.predict_rate):
-                feed.until(tp)
-                epoch = est.predict(tp)
-                if epoch is not None:
-                    yield epoch
+            times = predict_times(float(flight.frame_t[i - 1]), t, cfg.predict_rate)
+            if times:
+                # the rows up to the last predict time at once: a predict epoch at tp
+                # integrates only the velocity rows before tp, so later ones change nothing
+                feed.until(times[-1])
+                yield from est.predict_many(times)
         feed.until(t)
         ids, uv = flight.detections[i]
         yield est.update(t, Detections(ids, uv), int(flight.frame_ids[i]))

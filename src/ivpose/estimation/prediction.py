@@ -88,6 +88,7 @@ from ivpose.estimation.rowstore import RowStore
 from ivpose.interval import core as ia
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.interval.rounding import add_down, add_up, decimal_box, next_up
+from ivpose.model.angles import recentre_box_kernel
 
 __all__ = ["Predictor", "step"]
 
@@ -451,6 +452,32 @@ def _propagate_kernel(q_lo, q_hi, t0, t1, times, rows_lo, rows_hi, max_step, tig
 
 
 @njit(cache=True)
+def _propagate_path_kernel(
+    q_lo, q_hi, t0, targets, times, rows_lo, rows_hi, max_step, tight, n_refine, out_lo, out_hi
+):  # fmt: skip
+    """:func:`_propagate_kernel` from ``t0`` to each of ``targets`` in turn, recentred after each.
+
+    Row ``m`` of ``out_lo, out_hi`` is the box at ``targets[m]``, propagated from
+    the box at ``targets[m - 1]`` (``t0`` for the first) and then recentred
+    (:func:`~ivpose.model.angles.recentre_box_kernel`): what successive
+    ``propagate`` and ``recentre_box`` calls give, bit for bit. Returns the
+    first non-zero status of :func:`_propagate_kernel`, else 0.
+    """
+    t = t0
+    for m in range(targets.shape[0]):
+        s = _propagate_kernel(
+            q_lo, q_hi, t, targets[m], times, rows_lo, rows_hi, max_step, tight, n_refine
+        )
+        if s != 0:
+            return s
+        recentre_box_kernel(q_lo, q_hi)
+        out_lo[m] = q_lo
+        out_hi[m] = q_hi
+        t = targets[m]
+    return 0
+
+
+@njit(cache=True)
 def _row_boxes(values, vel_bound, rate_bound):
     """``value ± bound`` boxes, shape (n, 6) each, sound for the decimals read
     (:func:`~ivpose.interval.rounding.decimal_box`)."""
@@ -693,3 +720,45 @@ class Predictor:
         if status:
             raise ValueError("state bounds contain NaN")
         return q_lo, q_hi
+
+    @round_to_nearest
+    def propagate_path(
+        self, lo: np.ndarray, hi: np.ndarray, t0: float, targets: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes at each of ``targets``, propagated in turn and recentred, in one compiled pass.
+
+        Row ``m`` is what :meth:`propagate` from the box at ``targets[m - 1]``
+        (``t0`` for the first) followed by
+        :func:`~ivpose.model.angles.recentre_box` gives, bit for bit: the
+        estimator's predict epochs between two images.
+
+        Parameters
+        ----------
+        lo, hi : ndarray, shape (6,)
+            Pose box at ``t0``.
+        t0 : float
+        targets : ndarray, shape (m,)
+            Finite times, strictly increasing, the first after ``t0``.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (m, 6)
+        """
+        q_lo, q_hi = _as_box(lo, hi, "state")
+        t0 = float(t0)
+        ts = np.array(targets, dtype=np.float64).reshape(-1)
+        if not (math.isfinite(t0) and np.isfinite(ts).all()):
+            raise ValueError("t0 and the target times must be finite")
+        if ts.size and not (ts[0] > t0 and bool(np.all(ts[1:] > ts[:-1]))):
+            raise ValueError("target times must increase strictly from t0")
+        if t0 < self.times[0]:
+            raise ValueError(f"t0={t0!r} is before the first velocity row ({self.times[0]!r})")
+        out_lo = np.empty((ts.size, 6))
+        out_hi = np.empty((ts.size, 6))
+        status = _propagate_path_kernel(
+            q_lo, q_hi, t0, ts, self.times, self.rows_lo, self.rows_hi, self.max_step,
+            self.tight, self.n_refine, out_lo, out_hi,
+        )  # fmt: skip
+        if status:
+            raise ValueError("state bounds contain NaN")
+        return out_lo, out_hi

@@ -15,7 +15,8 @@ multiplied with directed rounding (:mod:`ivpose.interval.rounding`), in
 round-to-nearest whatever the caller's mode
 (:func:`~ivpose.interval.fpu.round_to_nearest`). Scalar
 Python on purpose: these run a few times per image epoch, on the estimator's
-state.
+state; :func:`recentre_box_kernel` is :func:`recentre_box` compiled, for the
+predictor's multi-epoch pass.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from ivpose.interval.core import TWO_PI_HI, TWO_PI_LO
 from ivpose.interval.fpu import round_to_nearest
@@ -189,3 +191,25 @@ def recentre_box(lo: np.ndarray, hi: np.ndarray) -> None:
     """
     for c in ANGLES:
         lo[c], hi[c] = recentre(float(lo[c]), float(hi[c]))
+
+
+@njit(cache=True, error_model="numpy")
+def recentre_box_kernel(lo: np.ndarray, hi: np.ndarray) -> None:
+    """:func:`recentre_box` compiled: the same shifts, the same bits (in place).
+
+    For callers already in round-to-nearest (the predictor's compiled passes):
+    ``k`` is floored in floating point (exact, as ``math.floor`` of a double),
+    ``2kπ`` enclosed as :func:`two_k_pi` does and added as :func:`shift` does.
+    """
+    for c in ANGLES:
+        a, b = lo[c], hi[c]
+        if not (math.isfinite(a) and math.isfinite(b)):
+            continue
+        k = -np.floor((0.5 * a + 0.5 * b + math.pi) / TWO_PI_LO)
+        if k == 0.0:
+            continue
+        if k >= 0.0:
+            s_lo, s_hi = mul_down(k, TWO_PI_LO), mul_up(k, TWO_PI_HI)
+        else:
+            s_lo, s_hi = mul_down(k, TWO_PI_HI), mul_up(k, TWO_PI_LO)
+        lo[c], hi[c] = add_down(a, s_lo), add_up(b, s_hi)
