@@ -584,15 +584,16 @@ class Estimator:
         if np.any(lo > hi):
             return RobustResult(EMPTY_PAVING, None, np.zeros(data.P.shape[0], dtype=bool))
         return solve_robust_data(
-            data, lo, hi, q_max=q_max, q_min=q_min, eps=cfg.eps, max_boxes=cfg.max_boxes
-        )
+            data, lo, hi, q_max=q_max, q_min=q_min, eps=cfg.eps, max_boxes=cfg.max_boxes,
+            rel_tol=cfg.rel_tol,
+        )  # fmt: skip
 
     def _guarded(self, data: FrameData, lo: np.ndarray, hi: np.ndarray, q_max: int) -> GuardResult:
         """The guarded domain of the frame in ``[lo, hi]`` (:func:`solve_guarded`)."""
         cfg = self.config
         return solve_guarded(
             data, lo, hi, q_guard=cfg.q_guard, q_max=q_max, min_kept=GUARD_MIN_KEPT,
-            eps=cfg.eps, max_boxes=cfg.max_boxes,
+            eps=cfg.eps, max_boxes=cfg.max_boxes, rel_tol=cfg.rel_tol,
         )  # fmt: skip
 
     def _consistent(self, data: FrameData, lo: np.ndarray, hi: np.ndarray, q: int) -> bool:
@@ -601,7 +602,7 @@ class Estimator:
         if np.any(lo > hi):
             return False
         eps = cfg.eps if q == 0 else cfg.eps * RELAXED_EPS_FACTOR
-        return not solve_frame_relaxed(data, lo, hi, q, eps, cfg.max_boxes).is_empty
+        return not solve_frame_relaxed(data, lo, hi, q, eps, cfg.max_boxes, cfg.rel_tol).is_empty
 
     def _diagnose(self, data: FrameData, dets: Detections, lo, hi) -> dict:
         """Fault-row diagnosis for ``restart``/``retry`` with ``isolate`` (domain unused)."""

@@ -263,7 +263,13 @@ class GuardResult:
 
 
 def _leave_out_union(
-    data: FrameData, lo: np.ndarray, hi: np.ndarray, q: int, eps: np.ndarray, max_boxes: int
+    data: FrameData,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    q: int,
+    eps: np.ndarray,
+    max_boxes: int,
+    rel_tol: float = 0.05,
 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, int]:
     """Hull of ``S_q`` as the union of the strict sets leaving out each q detections.
 
@@ -281,7 +287,7 @@ def _leave_out_union(
     for drop in combinations(range(k), q):
         keep = np.ones(k, dtype=bool)
         keep[list(drop)] = False
-        sp = solve_frame_relaxed(subset(data, keep), lo, hi, 0, eps, max_boxes)
+        sp = solve_frame_relaxed(subset(data, keep), lo, hi, 0, eps, max_boxes, rel_tol)
         n += 1
         if not sp.is_empty:
             a, b = sp.hull()
@@ -305,6 +311,7 @@ def solve_guarded(
     min_kept: int = 3,
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
+    rel_tol: float = 0.05,
 ) -> GuardResult:
     """Domain of a frame that tolerates ``q_guard`` more faulty detections than it shows.
 
@@ -328,6 +335,8 @@ def solve_guarded(
     q_guard, q_max, min_kept : int
     eps : ndarray (6,), optional
     max_boxes : int
+    rel_tol : float
+        Fixpoint threshold of the frame contractor (every strict solve).
 
     Returns
     -------
@@ -342,14 +351,14 @@ def solve_guarded(
         return GuardResult(None, None, None, None, none)
     n_solves = 0
     for q in range(min(q_max, k) + 1):
-        l_lo, l_hi, isolated, n = _leave_out_union(data, lo, hi, q, eps, max_boxes)
+        l_lo, l_hi, isolated, n = _leave_out_union(data, lo, hi, q, eps, max_boxes, rel_tol)
         n_solves += n
         if l_lo is None:
             continue
         strict = (l_lo, l_hi) if q == 0 else None
         level = max(q, min(q + q_guard, k - min_kept))
         if level > q:  # a superset of S_q, hence non-empty
-            l_lo, l_hi, _, n = _leave_out_union(data, lo, hi, level, eps, max_boxes)
+            l_lo, l_hi, _, n = _leave_out_union(data, lo, hi, level, eps, max_boxes, rel_tol)
             n_solves += n
         return GuardResult(l_lo, l_hi, level, q, isolated, strict, n_solves)
     return GuardResult(None, None, None, None, none, None, n_solves)
