@@ -384,3 +384,38 @@ def test_propagate_path_checks_its_times():
     out_lo, out_hi = est.predictor.propagate_path(lo, hi, 0.5, [0.6, 0.7])
     one_lo, one_hi = est.predictor.propagate(lo, hi, 0.5, 0.6)
     assert np.array_equal(out_lo[0], one_lo) and np.array_equal(out_hi[0], one_hi)
+
+
+@pytest.mark.parametrize(
+    "times",
+    [
+        [0.31, 0.33, 0.35],  # the compiled path
+        np.array([0.31, 0.33, 0.35]),
+        [0.33, 0.31, 0.35],  # not increasing
+        [0.31, 0.31],  # repeated
+        [0.31, float("nan"), 0.35],
+        [0.2],  # before the domain's time
+        [],
+    ],
+)
+def test_predict_many_equals_one_predict_per_time(times):
+    ds = simulate("paper-clean", seed=0, duration=1.0)
+
+    def started():
+        est = Estimator.for_flight(ds, EstimatorConfig())
+        feed = FlightFeed(ds, est)
+        t = float(ds.frame_t[2])
+        feed.until(0.4)
+        ids, uv = ds.detections[2]
+        est.update(t, Detections(ids, uv))
+        assert t < 0.31 and est.has_domain
+        return est
+
+    many = started().predict_many(times)
+    one = started()
+    each = [one.predict(t) for t in list(times)]
+    assert len(many) == len(each)
+    for a, b in zip(many, each, strict=True):
+        assert a.t == b.t or (math.isnan(a.t) and math.isnan(b.t))
+        assert np.array_equal(a.lo, b.lo) and np.array_equal(a.hi, b.hi)
+        assert (a.estimate is None and b.estimate is None) or np.array_equal(a.estimate, b.estimate)

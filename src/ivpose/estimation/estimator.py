@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -341,20 +341,29 @@ class Estimator:
         )
 
     @round_to_nearest
-    def predict_many(self, times: list[float]) -> list[Epoch]:
-        """:meth:`predict` at each of ``times`` (increasing), the same epochs in one compiled pass.
+    def predict_many(self, times: Iterable[float]) -> list[Epoch]:
+        """:meth:`predict` at each of ``times``: the same epochs, in one compiled pass.
 
-        The domain is propagated from one time to the next as successive
-        :meth:`predict` calls do (:meth:`Predictor.propagate_path`); times not
-        after the current domain's fall back to them.
+        Finite times increasing strictly from the current domain's are
+        propagated from one to the next as successive :meth:`predict` calls do
+        (:meth:`Predictor.propagate_path`); other sequences are handed to
+        :meth:`predict` one by one.
         """
-        if not self.has_domain or not self.config.use_prediction or not times:
+        ts = [float(t) for t in times]
+        if not self.has_domain or not self.config.use_prediction or not ts:
             return []
-        if self.predictor is None or self.t is None or not times[0] > self.t:
-            epochs = (self.predict(t) for t in times)
+        path = (
+            self.predictor is not None
+            and self.t is not None
+            and all(map(math.isfinite, ts))
+            and ts[0] > self.t
+            and all(b > a for a, b in zip(ts, ts[1:], strict=False))
+        )
+        if not path:
+            epochs = (self.predict(t) for t in ts)
             return [e for e in epochs if e is not None]
-        out_lo, out_hi = self.predictor.propagate_path(self.lo, self.hi, self.t, times)
-        self.lo, self.hi, self.t = out_lo[-1].copy(), out_hi[-1].copy(), float(times[-1])
+        out_lo, out_hi = self.predictor.propagate_path(self.lo, self.hi, self.t, ts)
+        self.lo, self.hi, self.t = out_lo[-1].copy(), out_hi[-1].copy(), ts[-1]
         extra = self._integrity() if self.config.fault_policy.relaxed else {}
         return [
             Epoch(
@@ -369,7 +378,7 @@ class Estimator:
                 estimate=point_estimate(lo, hi),
                 extra=dict(extra),
             )
-            for t, lo, hi in zip(times, out_lo, out_hi, strict=True)
+            for t, lo, hi in zip(ts, out_lo, out_hi, strict=True)
         ]
 
     @round_to_nearest
