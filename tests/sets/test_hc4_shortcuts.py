@@ -83,20 +83,11 @@ def test_narrows_is_whether_the_intersection_differs(x, y):
         assert core.is_empty(*r) or r != x
 
 
-def test_hull_paver_pool_grows_and_stays_sound() -> None:
+def test_hull_paver_pool_grows_and_stays_sound(toy_frame) -> None:
     """A fine ε needs more boxes than the pool's first allocation; truncation still holds."""
-    from ivpose.estimation.frame import prior_box
-    from ivpose.model.camera import Camera
-    from ivpose.sets.contractors import CtcFrame, FrameData
     from ivpose.sets.paving import POOL_ROWS, hull_paving
 
-    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
-    pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])
-    truth = np.array([0.1, -0.2, 1.0, 0.01, -0.02, 0.05])
-    rng = np.random.default_rng(3)
-    uv = cam.project(truth, pts) + rng.uniform(-4.0, 4.0, (5, 2))
-    ctc = CtcFrame(FrameData.build(cam, pts, uv, 4.5, 0.001))
-    lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
+    ctc, lo, hi, truth = toy_frame(3)
     eps = np.array([0.002, 0.002, INF, INF, INF, np.deg2rad(0.05)])
     sp = hull_paving(ctc, lo, hi, eps)
     assert sp.n_boxes > POOL_ROWS and not sp.truncated

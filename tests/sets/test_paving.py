@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ivpose.sets.contractors import Contractor, CtcBox
-from ivpose.sets.paving import DEFAULT_EPS, _choose_split, outer_sivia
+from ivpose.sets.paving import DEFAULT_EPS, _choose_split, hull_paving, outer_sivia
 from ivpose.sets.subpaving import Subpaving
 
 INF = np.inf
@@ -231,24 +231,13 @@ def test_contains_uses_the_angle_rule() -> None:
     assert not sp.contains([1.5, 0.5, 0.5, 0.5, 0.5, 3.2])  # x outside: no wrapping
 
 
-def test_relaxed_hull_paving_is_sound_and_not_tighter() -> None:
+def test_relaxed_hull_paving_is_sound_and_not_tighter(toy_frame) -> None:
     """relax > 1 settles directions earlier: fewer contractions, a hull no narrower.
 
     Which box decides a face depends on the order of the splits, so a face of the
     relaxed hull may sit inside the exact one, but by less than its ε.
     """
-    from ivpose.estimation.frame import prior_box
-    from ivpose.model.camera import Camera
-    from ivpose.sets.contractors import CtcFrame, FrameData
-    from ivpose.sets.paving import hull_paving
-
-    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
-    pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])
-    truth = np.array([0.1, -0.2, 1.0, 0.01, -0.02, 0.05])
-    rng = np.random.default_rng(7)
-    uv = cam.project(truth, pts) + rng.uniform(-4.0, 4.0, (5, 2))
-    ctc = CtcFrame(FrameData.build(cam, pts, uv, 4.5, 0.001))
-    lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
+    ctc, lo, hi, truth = toy_frame(7)
     exact = hull_paving(ctc, lo, hi, DEFAULT_EPS)
     fast = hull_paving(ctc, lo, hi, DEFAULT_EPS, relax=2.0)
     assert fast.contains(truth) and exact.contains(truth)
@@ -262,20 +251,9 @@ def test_relaxed_hull_paving_is_sound_and_not_tighter() -> None:
         hull_paving(ctc, lo, hi, DEFAULT_EPS, relax=0.5)
 
 
-def test_shaving_and_relative_eps_tighten_the_hull() -> None:
+def test_shaving_and_relative_eps_tighten_the_hull(toy_frame) -> None:
     """Shaving the extreme boxes and the relative ε narrow the hull; bad settings are refused."""
-    from ivpose.estimation.frame import prior_box
-    from ivpose.model.camera import Camera
-    from ivpose.sets.contractors import CtcFrame, FrameData
-    from ivpose.sets.paving import hull_paving
-
-    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
-    pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])
-    truth = np.array([0.1, -0.2, 1.0, 0.01, -0.02, 0.05])
-    rng = np.random.default_rng(7)
-    uv = cam.project(truth, pts) + rng.uniform(-4.0, 4.0, (5, 2))
-    ctc = CtcFrame(FrameData.build(cam, pts, uv, 4.5, 0.001))
-    lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
+    ctc, lo, hi, truth = toy_frame(7)
     plain = hull_paving(ctc, lo, hi, DEFAULT_EPS)
     k = [0, 1, 5]
     width = (plain.hull()[1] - plain.hull()[0])[k] / DEFAULT_EPS[k]
@@ -290,25 +268,14 @@ def test_shaving_and_relative_eps_tighten_the_hull() -> None:
 
 
 @pytest.mark.parametrize("seed", [3, 11])
-def test_lazy_hull_paver_matches_outer_sivia(seed: int) -> None:
+def test_lazy_hull_paver_matches_outer_sivia(toy_frame, seed: int) -> None:
     """The hull paver contracts a bisection's half only when it reaches a face of the hull.
 
     Its hull is OuterSIVIA's at the same ε (OuterSIVIA contracts every box) up to the
     order of the splits (a quarter of ε on each face here; on these frames they are
     equal), it contains the truth, and it costs a fraction of OuterSIVIA's contractions.
     """
-    from ivpose.estimation.frame import prior_box
-    from ivpose.model.camera import Camera
-    from ivpose.sets.contractors import CtcFrame, FrameData
-    from ivpose.sets.paving import hull_paving
-
-    cam = Camera(640, 480, 600.0, 600.0, 319.5, 239.5, t_rc=np.array([0.1, 0.0, -0.05]))
-    pts = np.array([[4, -1, 0.5], [4.5, 0.8, 1.2], [5, 0, 0.2], [3.5, 1.2, 1.4], [6, -1.5, 0.9]])
-    truth = np.array([0.1, -0.2, 1.0, 0.01, -0.02, 0.05])
-    rng = np.random.default_rng(seed)
-    uv = cam.project(truth, pts) + rng.uniform(-4.0, 4.0, (5, 2))
-    ctc = CtcFrame(FrameData.build(cam, pts, uv, 4.5, 0.001))
-    lo, hi = prior_box(1.0, 0.01, -0.02, 0.001, 0.002)
+    ctc, lo, hi, truth = toy_frame(seed)
     lazy = hull_paving(ctc, lo, hi, DEFAULT_EPS)
     full = outer_sivia(ctc, lo, hi, DEFAULT_EPS)
     assert lazy.contains(truth) and full.contains(truth)
