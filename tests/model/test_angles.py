@@ -117,14 +117,16 @@ def test_recentre_angles_keeps_every_angle_for_many_turns(k: int) -> None:
     width=st.floats(0.0, 7.0),
     other=st.sampled_from([0.0, math.inf, -math.inf]),
 )
-def test_compiled_recentre_box_is_recentre_box_bit_for_bit(centre, width, other) -> None:
-    """``recentre_box_kernel`` (the predictor's compiled pass) = ``recentre_box``, to the bit."""
+def test_recentre_box_is_the_scalar_recentre_bit_for_bit(centre, width, other) -> None:
+    """``recentre_box`` (compiled, also the predictor's pass) = the scalar ``recentre`` of
+    each angle, to the bit; positions untouched."""
     lo = np.array([0.0, 0.0, 0.0, centre - width / 2, 0.1 + other, centre])
     hi = np.array([1.0, 1.0, 1.0, centre + width / 2, 0.2 + abs(other), centre + width])
-    a_lo, a_hi, b_lo, b_hi = lo.copy(), hi.copy(), lo.copy(), hi.copy()
-    recentre_angles(a_lo, a_hi)
-    angles.recentre_box_kernel(b_lo, b_hi)
-    assert np.array_equal(a_lo, b_lo) and np.array_equal(a_hi, b_hi)
+    b_lo, b_hi = lo.copy(), hi.copy()
+    recentre_angles(b_lo, b_hi)
+    for c in range(6):
+        want = angles.recentre(float(lo[c]), float(hi[c])) if c in ANGLES else (lo[c], hi[c])
+        assert (b_lo[c], b_hi[c]) == want
 
 
 def test_recentre_leaves_centred_and_unbounded_intervals_unchanged() -> None:

@@ -15,8 +15,8 @@ multiplied with directed rounding (:mod:`ivpose.interval.rounding`), in
 round-to-nearest whatever the caller's mode
 (:func:`~ivpose.interval.fpu.round_to_nearest`). Scalar
 Python on purpose: these run a few times per image epoch, on the estimator's
-state; :func:`recentre_box_kernel` is :func:`recentre_box` compiled, for the
-predictor's multi-epoch pass.
+state; :func:`recentre_box_kernel`, :func:`recentre` over a pose box compiled,
+also serves the predictor's multi-epoch pass.
 """
 
 from __future__ import annotations
@@ -187,19 +187,20 @@ def intersect_boxes(
 def recentre_box(lo: np.ndarray, hi: np.ndarray) -> None:
     """Shift roll, pitch and yaw by 2kπ each so that their centres lie in [-π, π) (in place).
 
-    The shifts are outward-rounded enclosures of 2kπ (:func:`recentre`).
+    The shifts are outward-rounded enclosures of 2kπ: each coordinate as
+    :func:`recentre`, in :func:`recentre_box_kernel`.
     """
-    for c in ANGLES:
-        lo[c], hi[c] = recentre(float(lo[c]), float(hi[c]))
+    recentre_box_kernel(lo, hi)
 
 
 @njit(cache=True, error_model="numpy")
 def recentre_box_kernel(lo: np.ndarray, hi: np.ndarray) -> None:
-    """:func:`recentre_box` compiled: the same shifts, the same bits (in place).
+    """:func:`recentre` of roll, pitch and yaw, compiled (in place; the same bits).
 
-    For callers already in round-to-nearest (the predictor's compiled passes):
-    ``k`` is floored in floating point (exact, as ``math.floor`` of a double),
-    ``2kπ`` enclosed as :func:`two_k_pi` does and added as :func:`shift` does.
+    For callers in round-to-nearest (:func:`recentre_box`, the predictor's
+    compiled passes): ``k`` is floored in floating point (exact, as
+    ``math.floor`` of a double), ``2kπ`` enclosed as :func:`two_k_pi` does and
+    added as :func:`shift` does.
     """
     for c in ANGLES:
         a, b = lo[c], hi[c]
