@@ -327,18 +327,7 @@ class Estimator:
         if not self.has_domain or not self.config.use_prediction:
             return None
         self.propagate_to(t)
-        return Epoch(
-            t=t,
-            frame=None,
-            kind=EpochKind.PREDICT,
-            status=EpochStatus.OK,
-            n_landmarks=0,
-            n_boxes=1,
-            lo=self.lo.copy(),
-            hi=self.hi.copy(),
-            estimate=point_estimate(self.lo, self.hi),
-            extra=self._integrity() if self.config.fault_policy.relaxed else {},
-        )
+        return self._predict_epoch(t, self.lo.copy(), self.hi.copy())
 
     @round_to_nearest
     def predict_many(self, times: Iterable[float]) -> list[Epoch]:
@@ -364,22 +353,24 @@ class Estimator:
             return [e for e in epochs if e is not None]
         out_lo, out_hi = self.predictor.propagate_path(self.lo, self.hi, self.t, ts)
         self.lo, self.hi, self.t = out_lo[-1].copy(), out_hi[-1].copy(), ts[-1]
-        extra = self._integrity() if self.config.fault_policy.relaxed else {}
         return [
-            Epoch(
-                t=float(t),
-                frame=None,
-                kind=EpochKind.PREDICT,
-                status=EpochStatus.OK,
-                n_landmarks=0,
-                n_boxes=1,
-                lo=lo,
-                hi=hi,
-                estimate=point_estimate(lo, hi),
-                extra=dict(extra),
-            )
-            for t, lo, hi in zip(ts, out_lo, out_hi, strict=True)
+            self._predict_epoch(t, lo, hi) for t, lo, hi in zip(ts, out_lo, out_hi, strict=True)
         ]
+
+    def _predict_epoch(self, t: float, lo: np.ndarray, hi: np.ndarray) -> Epoch:
+        """The ``predict`` epoch of the domain ``[lo, hi]`` at ``t`` (arrays kept, not copied)."""
+        return Epoch(
+            t=t,
+            frame=None,
+            kind=EpochKind.PREDICT,
+            status=EpochStatus.OK,
+            n_landmarks=0,
+            n_boxes=1,
+            lo=lo,
+            hi=hi,
+            estimate=point_estimate(lo, hi),
+            extra=self._integrity() if self.config.fault_policy.relaxed else {},
+        )
 
     @round_to_nearest
     def update(self, t: float, detections: Detections, frame: int | None = None) -> Epoch:
