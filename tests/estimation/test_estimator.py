@@ -15,6 +15,7 @@ from ivpose.estimation.estimator import (
     FlightFeed,
     flight_epochs,
     point_estimate,
+    point_estimates,
     predict_times,
     run_flight,
 )
@@ -266,19 +267,29 @@ def test_point_estimate_and_predict_times():
 
 
 def test_point_estimate_is_the_wrapped_centre_bit_for_bit():
-    """The float-loop ``point_estimate`` equals centre + ``wrap_angle`` of numpy, bit for bit."""
+    """The float-loop ``point_estimate`` and the batched ``point_estimates`` (predict epochs)
+    equal centre + ``wrap_angle`` of numpy, bit for bit; None where a bound is not finite."""
     rng = np.random.default_rng(5)
+    los, his, refs = [], [], []
     for _ in range(2000):
         lo = rng.uniform(-50.0, 50.0, 6) * rng.choice([1e-9, 1.0, 1e6], 6)
         hi = lo + rng.uniform(0.0, 10.0, 6)
         ref = 0.5 * (lo + hi)
         ref[3:] = wrap_angle(ref[3:])
         assert np.array_equal(point_estimate(lo, hi), ref)
+        los.append(lo), his.append(hi), refs.append(ref)
     for bad in (np.inf, -np.inf, np.nan):
         lo = np.zeros(6)
         lo[rng.integers(6)] = bad
         assert point_estimate(lo, np.ones(6)) is None
         assert point_estimate(np.zeros(6), -lo) is None
+        los += [lo, np.zeros(6)]
+        his += [np.ones(6), -lo]
+        refs += [None, None]
+    batched = point_estimates(np.array(los), np.array(his))
+    assert len(batched) == len(refs)
+    for got, ref in zip(batched, refs, strict=True):
+        assert (got is None) if ref is None else np.array_equal(got, ref)
 
 
 def test_config_rejects_bad_values():

@@ -16,7 +16,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ivpose.model import angles
-from ivpose.model.angles import ANGLES
+from ivpose.model.angles import ANGLES, TWO_PI
 from ivpose.model.angles import intersect_boxes as intersect_angles
 from ivpose.model.angles import recentre_box as recentre_angles
 
@@ -200,6 +200,45 @@ def test_intersection_keeps_every_common_angle(a_lo, a_w, u, m, d_lo, d_hi, swap
         assert a_lo <= lo and hi <= a_hi
     elif not angles.covers_circle(b_lo, b_hi):
         assert (lo, hi) == (b_lo, b_hi)
+
+
+bound = st.one_of(
+    st.floats(-60.0, 60.0),
+    st.floats(-1e16, 1e16),
+    st.sampled_from([math.inf, -math.inf, math.pi, -math.pi, 2.0**50, -(2.0**50)]),
+)
+
+
+turns = st.one_of(st.integers(-3, 3), st.integers(-(10**9), 10**9))
+offset = st.floats(-1e-6, 1e-6)
+
+
+@settings(max_examples=500, deadline=None)
+@given(
+    a=st.lists(bound, min_size=6, max_size=6),
+    b=st.lists(bound, min_size=6, max_size=6),
+    m=st.lists(turns, min_size=3, max_size=3),
+    d=st.lists(offset, min_size=6, max_size=6),
+    near=st.booleans(),
+)
+def test_intersect_boxes_is_the_scalar_intersect_bit_for_bit(a, b, m, d, near) -> None:
+    """``intersect_boxes`` (compiled angle rule) = the scalar ``intersect`` of each angle,
+    to the bit, on any bounds (empty, covering, unbounded, past 2**50) and on ``[b]`` within
+    1e-6 of ``[a] + 2mπ`` (the shifted bounds decide); positions as reals."""
+    a_lo, a_hi = np.array(a[:3] * 2), np.array(a[3:] * 2)
+    b_lo, b_hi = np.array(b[:3] * 2), np.array(b[3:] * 2)
+    if near:  # finite [a], [b] its copy m turns away, give or take 1e-6 at each end
+        a_lo = np.nan_to_num(a_lo, posinf=1.0, neginf=-1.0) % 6.0
+        a_hi = a_lo + np.abs(np.nan_to_num(a_hi, posinf=1.0, neginf=-1.0)) % 6.0
+        turn = np.array(m * 2) * TWO_PI
+        b_lo, b_hi = a_lo + turn + np.array(d[:3] * 2), a_hi + turn + np.array(d[3:] * 2)
+    lo, hi = intersect_angles(a_lo, a_hi, b_lo, b_hi)
+    for c in range(6):
+        if c in ANGLES:
+            want = angles.intersect(a_lo[c], a_hi[c], b_lo[c], b_hi[c])
+        else:
+            want = (max(a_lo[c], b_lo[c]), min(a_hi[c], b_hi[c]))
+        assert (lo[c], hi[c]) == want, (c, a_lo[c], a_hi[c], b_lo[c], b_hi[c])
 
 
 @settings(max_examples=300, deadline=None)

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+from numba import njit
 
 from ivpose.estimation.frame import solve_frame_data
 from ivpose.estimation.prediction import Predictor, _row_boxes
@@ -244,6 +245,33 @@ def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
     return est
 
 
+def point_estimates(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray | None]:
+    """:func:`point_estimate` of each row of ``lo, hi`` (m, 6), computed together (same bits)."""
+    est, finite = _centres_kernel(np.asarray(lo, float), np.asarray(hi, float))
+    return [row if ok else None for row, ok in zip(est, finite.tolist(), strict=True)]
+
+
+@njit(cache=True, error_model="numpy")
+def _centres_kernel(lo, hi):
+    """Centres of the rows of ``lo, hi`` (m, 6), angles wrapped as :func:`wrap_angle` does;
+    and whether each row's bounds are finite.
+
+    Compiled: a predict epoch's estimate costs a few nanoseconds instead of
+    microseconds; ``%`` on floats floors as Python's and NumPy's do.
+    """
+    m = lo.shape[0]
+    est = np.empty((m, 6))
+    finite = np.ones(m, dtype=np.bool_)
+    for i in range(m):
+        for c in range(6):
+            if not (math.isfinite(lo[i, c]) and math.isfinite(hi[i, c])):
+                finite[i] = False
+            est[i, c] = 0.5 * (lo[i, c] + hi[i, c])
+        for c in ANGLES:
+            est[i, c] = (est[i, c] + math.pi) % TWO_PI - math.pi
+    return est, finite
+
+
 class Estimator:
     """Guaranteed pose domain, live: ``add`` sensor rows, ``predict`` and ``update``.
 
@@ -327,7 +355,8 @@ class Estimator:
         if not self.has_domain or not self.config.use_prediction:
             return None
         self.propagate_to(t)
-        return self._predict_epoch(t, self.lo.copy(), self.hi.copy())
+        lo, hi = self.lo.copy(), self.hi.copy()
+        return self._predict_epoch(t, lo, hi, point_estimate(lo, hi))
 
     @round_to_nearest
     def predict_many(self, times: Iterable[float]) -> list[Epoch]:
@@ -353,11 +382,12 @@ class Estimator:
             return [e for e in epochs if e is not None]
         out_lo, out_hi = self.predictor.propagate_path(self.lo, self.hi, self.t, ts)
         self.lo, self.hi, self.t = out_lo[-1].copy(), out_hi[-1].copy(), ts[-1]
-        return [
-            self._predict_epoch(t, lo, hi) for t, lo, hi in zip(ts, out_lo, out_hi, strict=True)
-        ]
+        rows = zip(ts, out_lo, out_hi, point_estimates(out_lo, out_hi), strict=True)
+        return [self._predict_epoch(t, lo, hi, est) for t, lo, hi, est in rows]
 
-    def _predict_epoch(self, t: float, lo: np.ndarray, hi: np.ndarray) -> Epoch:
+    def _predict_epoch(
+        self, t: float, lo: np.ndarray, hi: np.ndarray, estimate: np.ndarray | None
+    ) -> Epoch:
         """The ``predict`` epoch of the domain ``[lo, hi]`` at ``t`` (arrays kept, not copied)."""
         return Epoch(
             t=t,
@@ -368,7 +398,7 @@ class Estimator:
             n_boxes=1,
             lo=lo,
             hi=hi,
-            estimate=point_estimate(lo, hi),
+            estimate=estimate,
             extra=self._integrity() if self.config.fault_policy.relaxed else {},
         )
 

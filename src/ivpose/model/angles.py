@@ -15,8 +15,9 @@ multiplied with directed rounding (:mod:`ivpose.interval.rounding`), in
 round-to-nearest whatever the caller's mode
 (:func:`~ivpose.interval.fpu.round_to_nearest`). Scalar
 Python on purpose: these run a few times per image epoch, on the estimator's
-state; :func:`recentre_box_kernel`, :func:`recentre` over a pose box compiled,
-also serves the predictor's multi-epoch pass.
+state; the pose-box forms run them compiled, the same bits
+(:func:`intersect_angles_kernel`, and :func:`recentre_box_kernel`, which also
+serves the predictor's multi-epoch pass).
 """
 
 from __future__ import annotations
@@ -176,11 +177,50 @@ def intersect_boxes(
     (an angle interval holding every angle stands for no constraint). Empty
     coordinates have ``lo > hi``.
     """
+    a_lo, a_hi, b_lo, b_hi = (np.asarray(v, float) for v in (a_lo, a_hi, b_lo, b_hi))
     lo = np.maximum(a_lo, b_lo)
     hi = np.minimum(a_hi, b_hi)
-    for c in ANGLES:
-        lo[c], hi[c] = intersect(float(a_lo[c]), float(a_hi[c]), float(b_lo[c]), float(b_hi[c]))
+    intersect_angles_kernel(a_lo, a_hi, b_lo, b_hi, lo, hi)
     return lo, hi
+
+
+@njit(cache=True, error_model="numpy")
+def intersect_angles_kernel(a_lo, a_hi, b_lo, b_hi, lo, hi) -> None:
+    """:func:`intersect` of roll, pitch and yaw into ``lo, hi``, compiled (the same bits).
+
+    For callers in round-to-nearest (:func:`intersect_boxes`): each step is
+    :func:`intersect`'s, with :func:`covers_circle` and :func:`shift` (through
+    :func:`two_k_pi`) inlined; the turn counts are floored and ceiled in
+    floating point, exactly as ``math.floor`` / ``math.ceil`` of a double.
+    """
+    for c in ANGLES:
+        al, ah, bl, bh = a_lo[c], a_hi[c], b_lo[c], b_hi[c]
+        if al > ah or bl > bh:
+            lo[c], hi[c] = math.inf, -math.inf
+            continue
+        if add_down(ah, -al) >= TWO_PI_HI:  # [a] covers the circle
+            lo[c], hi[c] = bl, bh
+            continue
+        if add_down(bh, -bl) >= TWO_PI_HI:
+            lo[c], hi[c] = al, ah
+            continue
+        if max(abs(al), abs(ah), abs(bl), abs(bh)) > _MAX_TURN_ARG:
+            lo[c], hi[c] = al, ah
+            continue
+        k = np.ceil((al - bh) / TWO_PI_LO) - 1.0
+        k_last = np.floor((ah - bl) / TWO_PI_LO) + 1.0
+        r_lo, r_hi = math.inf, -math.inf
+        while k <= k_last:
+            s_lo, s_hi = bl, bh
+            if k > 0.0:
+                s_lo, s_hi = add_down(bl, mul_down(k, TWO_PI_LO)), add_up(bh, mul_up(k, TWO_PI_HI))
+            elif k < 0.0:
+                s_lo, s_hi = add_down(bl, mul_down(k, TWO_PI_HI)), add_up(bh, mul_up(k, TWO_PI_LO))
+            p_lo, p_hi = max(al, s_lo), min(ah, s_hi)
+            if p_lo <= p_hi:
+                r_lo, r_hi = min(r_lo, p_lo), max(r_hi, p_hi)
+            k += 1.0
+        lo[c], hi[c] = r_lo, r_hi
 
 
 @round_to_nearest

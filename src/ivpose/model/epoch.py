@@ -66,8 +66,10 @@ class Epoch:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.kind = EpochKind(self.kind)
-        self.status = EpochStatus(self.status)
+        if not isinstance(self.kind, EpochKind):
+            self.kind = EpochKind(self.kind)
+        if not isinstance(self.status, EpochStatus):
+            self.status = EpochStatus(self.status)
 
     @property
     def ok(self) -> bool:
