@@ -9,6 +9,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from ivpose.estimation import estimator as estimator_module
 from ivpose.estimation.estimator import (
     Estimator,
     EstimatorConfig,
@@ -20,6 +21,7 @@ from ivpose.estimation.estimator import (
     run_flight,
 )
 from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.estimation.sensors import KEEP
 from ivpose.evaluation.score import contains, score
 from ivpose.model.angles import angle_contained, wrap_angle
 from ivpose.model.angles import recentre_box as recentre_angles
@@ -331,10 +333,14 @@ def test_live_estimator_keeps_only_the_rows_it_can_still_use():
         ids, uv = ds.detections[i]
         assert est.update(t, Detections(ids, uv), int(ds.frame_ids[i])).status == "ok"
         sizes.append((len(est.predictor.times), len(est.sensors.attitude.rows)))
-    rows_per_frame = len(ds.velocity) / ds.n_frames
-    assert len(ds.velocity) > 1000  # the flight has many more rows than the buffers keep
-    assert max(n for n, _ in sizes) < 4 * rows_per_frame + 40
-    assert max(n for _, n in sizes) < 4 * rows_per_frame + 40
+    # rows no epoch can use are dropped every FORGET_PERIOD: at most that span, the
+    # KEEP span of sensor rows and one frame gap are held, at the rows' rates
+    span = estimator_module.FORGET_PERIOD + KEEP + float(np.diff(ds.frame_t).max())
+    vel_rate = len(ds.velocity) / float(np.ptp(ds.velocity[:, 0]))
+    att_rate = len(ds.attitude) / float(np.ptp(ds.attitude[:, 0]))
+    assert len(ds.velocity) > 4 * vel_rate * span  # many more rows than the buffers keep
+    assert max(n for n, _ in sizes) <= vel_rate * span + 2
+    assert max(n for _, n in sizes) <= att_rate * span + 2
 
 
 def _live_epochs(ds, config):
@@ -360,7 +366,7 @@ def _live_epochs(ds, config):
 )
 def test_batched_predict_epochs_equal_the_live_ones_bit_for_bit(flight, policy):
     """``flight_epochs`` computes each gap's predict epochs in one pass (``predict_many``,
-    the rows fed up to the gap's last one): the same epochs, bit for bit, as one
+    the rows fed up to the next image): the same epochs, bit for bit, as one
     ``predict(tp)`` per time with the rows fed up to each ``tp``, also when the roll
     crosses ±π (recentred by 2π between predict epochs) and with faults (``paper``)."""
     if flight == "roll":
@@ -371,14 +377,37 @@ def test_batched_predict_epochs_equal_the_live_ones_bit_for_bit(flight, policy):
     batched = list(flight_epochs(ds, config))
     live = _live_epochs(ds, config)
     assert len(batched) == len(live) > ds.n_frames
-    shifted = 0
-    for a, b in zip(batched, live, strict=True):
-        key = ("t", "kind", "status", "frame", "extra")
-        assert [getattr(a, k) for k in key] == [getattr(b, k) for k in key]
-        for x, y in ((a.lo, b.lo), (a.hi, b.hi), (a.estimate, b.estimate)):
-            assert (x is None and y is None) or np.array_equal(x, y)
-        shifted += a.kind == "predict" and a.lo[3] < 0.0 < ds.attitude[0, 1]
+    assert _same_epochs(batched, live)
+    shifted = sum(a.kind == "predict" and a.lo[3] < 0.0 < ds.attitude[0, 1] for a in batched)
     assert flight != "roll" or shifted > 0  # some predict epochs were recentred past +π
+
+
+def _same_epochs(a: list, b: list) -> bool:
+    """Whether two epoch lists are equal field by field, arrays bit for bit."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        key = ("t", "kind", "status", "frame", "n_boxes", "extra")
+        if [getattr(x, k) for k in key] != [getattr(y, k) for k in key]:
+            return False
+        for u, v in ((x.lo, y.lo), (x.hi, y.hi), (x.estimate, y.estimate)):
+            if not ((u is None and v is None) or np.array_equal(u, v)):
+                return False
+    return True
+
+
+@pytest.mark.parametrize("policy", ["restart", "guard"])
+def test_rows_kept_longer_change_no_epoch(monkeypatch, policy):
+    """Old rows are dropped at most every ``FORGET_PERIOD``: dropping them at every image,
+    or never, gives the same epochs bit for bit (stale sensor rows, faults, restarts)."""
+    ds = simulate("paper", seed=1, duration=8.0)
+    config = EstimatorConfig(fault_policy=policy, predict_rate=20)
+    runs = []
+    for period in (0.0, estimator_module.FORGET_PERIOD, math.inf):
+        monkeypatch.setattr(estimator_module, "FORGET_PERIOD", period)
+        runs.append(list(flight_epochs(ds, config)))
+    assert policy != "restart" or any(e.status == "fault" for e in runs[0])
+    assert _same_epochs(runs[0], runs[1]) and _same_epochs(runs[0], runs[2])
 
 
 def test_propagate_path_checks_its_times():
@@ -392,6 +421,10 @@ def test_propagate_path_checks_its_times():
         est.predictor.propagate_path(lo, hi, 0.5, [0.4])
     with pytest.raises(ValueError, match="finite"):
         est.predictor.propagate_path(lo, hi, 0.5, [np.nan])
+    with pytest.raises(ValueError, match="finite"):
+        est.predictor.propagate_path(lo, hi, np.inf, [])
+    with pytest.raises(ValueError, match="before the first velocity row"):
+        est.predictor.propagate_path(lo, hi, est.predictor.times[0] - 1.0, [0.6])
     out_lo, out_hi = est.predictor.propagate_path(lo, hi, 0.5, [0.6, 0.7])
     one_lo, one_hi = est.predictor.propagate(lo, hi, 0.5, 0.6)
     assert np.array_equal(out_lo[0], one_lo) and np.array_equal(out_hi[0], one_hi)

@@ -42,6 +42,7 @@ detection on every frame with at least four (see docs/robustness.md).
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -125,6 +126,9 @@ MAX_PREDICT_EPOCHS = 200_000
 #: Most integration steps (frame time span / ``max_step``) of one run with
 #: prediction: 10 million steps of 0.02 s are 55 h of flight.
 MAX_INTEGRATION_STEPS = 10_000_000
+#: Rows no later epoch can use are dropped at most this often (s of image time): the
+#: memory kept is that of this span more of rows, and an image epoch seldom pays the drop.
+FORGET_PERIOD = 1.0
 #: The guarded policies never leave fewer detections than this (two determine
 #: x, y and yaw; a third makes the frame redundant).
 GUARD_MIN_KEPT = 3
@@ -305,6 +309,7 @@ class Estimator:
         self.last_paving: Subpaving | None = None
         #: Detections assumed faulty by relaxed epochs since the last restart.
         self.q_assumed = 0
+        self._forgot_at: float | None = None  # image time of the last drop of old rows
 
     @classmethod
     def for_flight(cls, flight: Dataset, config: EstimatorConfig | None = None) -> Estimator:
@@ -653,7 +658,14 @@ class Estimator:
     # -- bounded memory ------------------------------------------------------------
 
     def _forget(self, t: float) -> None:
-        """Drop the rows no epoch after ``t`` can use (state and sensor rows)."""
+        """Drop the rows no epoch after ``t`` can use (state and sensor rows).
+
+        At most every :data:`FORGET_PERIOD` of image time: rows kept longer
+        change no result (every lookup is by time), only the memory held.
+        """
+        if self._forgot_at is not None and t - self._forgot_at < FORGET_PERIOD:
+            return
+        self._forgot_at = t
         oldest = self.sensors.discard_before(t)
         if self.predictor is not None:
             keep_from = oldest if self.t is None else min(oldest, self.t)
@@ -679,24 +691,23 @@ def flight_epochs(flight: Dataset, config: EstimatorConfig | None = None) -> Ite
     Before each image epoch at time ``t`` the estimator receives the rows
     with time ``<= t`` it has not seen, as a live system would; predict
     epochs come at ``predict_rate`` between images, computed together
-    (:meth:`Estimator.predict_many`) once the rows up to the last of them
-    are in: a predict epoch at ``tp`` integrates only the velocity rows
-    before ``tp``, so they are the epochs of ``predict(tp)`` calls with the
-    rows fed up to each ``tp``.
+    (:meth:`Estimator.predict_many`) once the rows up to the image are in: a
+    predict epoch at ``tp`` integrates only the velocity rows before ``tp``,
+    so they are the epochs of ``predict(tp)`` calls with the rows fed up to
+    each ``tp``.
     """
     est = Estimator.for_flight(flight, config)
     cfg = est.config
     feed = FlightFeed(flight, est)
     for i in range(flight.n_frames):
         t = float(flight.frame_t[i])
+        # the rows up to the image at once: a predict epoch at tp integrates only the
+        # velocity rows before tp, so the later ones change none of the gap's epochs
+        feed.until(t)
         if i > 0 and cfg.predict_rate > 0 and est.has_domain and cfg.use_prediction:
             times = predict_times(float(flight.frame_t[i - 1]), t, cfg.predict_rate)
             if times:
-                # the rows up to the last predict time at once: a predict epoch at tp
-                # integrates only the velocity rows before tp, so later ones change nothing
-                feed.until(times[-1])
                 yield from est.predict_many(times)
-        feed.until(t)
         ids, uv = flight.detections[i]
         yield est.update(t, Detections(ids, uv), int(flight.frame_ids[i]))
 
@@ -714,8 +725,8 @@ class FlightFeed:
         self.tables = {
             "velocity": flight.velocity, "attitude": flight.attitude, "altitude": flight.altitude,
         }  # fmt: skip
-        # increasing times as floats: the next stop is found by stepping on from the last
-        # one (a few comparisons per epoch, the searchsorted of the rest when not sorted)
+        # increasing times as floats: the next stop by bisection of the list (the
+        # searchsorted of the rest when not sorted)
         self.times = {
             name: (t.tolist() if t.size < 2 or bool((t[1:] > t[:-1]).all()) else None)
             for name, t in ((n, np.asarray(tab[:, 0], float)) for n, tab in self.tables.items())
@@ -744,14 +755,10 @@ class FlightFeed:
         for name, table in self.tables.items():
             start = self.next[name]
             times = self.times[name]
-            if times is None:
+            if times is None or t != t:  # unsorted times, or a NaN t
                 stop = int(np.searchsorted(table[:, 0], t, side="right"))
-            else:  # searchsorted(side="right") on sorted times, from the last stop
-                stop, n = start, len(times)
-                if not (stop == 0 or times[stop - 1] <= t) or t != t:  # earlier t, or NaN
-                    stop = int(np.searchsorted(table[:, 0], t, side="right"))
-                while stop < n and times[stop] <= t:
-                    stop += 1
+            else:  # searchsorted(side="right") on the sorted times
+                stop = bisect.bisect_right(times, t)
             if stop > start:
                 if name == "velocity":
                     if est.predictor is None or not self.checked["velocity"]:

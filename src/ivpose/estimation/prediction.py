@@ -122,6 +122,8 @@ def _rot_naive(al, ah, xl, xh, yl, yh):
 #: the rounding of ``value ± bound`` itself (at most ``2**-53 * (|x| + |y|)``).
 _ROT_REL = 2e-15
 _ROT_ABS = 1e-300  # underflow of the products (absolute error <= 2**-1074 each)
+#: Statuses of :func:`_propagate_path_kernel` for times it does not take.
+PATH_NOT_FINITE, PATH_NOT_INCREASING, PATH_BEFORE_ROWS = -1, -2, -3
 
 
 @njit(cache=True)
@@ -461,8 +463,22 @@ def _propagate_path_kernel(
     the box at ``targets[m - 1]`` (``t0`` for the first) and then recentred
     (:func:`~ivpose.model.angles.recentre_box_kernel`): what successive
     ``propagate`` and ``recentre_box`` calls give, bit for bit. Returns the
-    first non-zero status of :func:`_propagate_kernel`, else 0.
+    first non-zero status of :func:`_propagate_kernel`, else 0; before any
+    work, :data:`PATH_NOT_FINITE`, :data:`PATH_NOT_INCREASING` or
+    :data:`PATH_BEFORE_ROWS` for times it does not take.
     """
+    if not math.isfinite(t0):
+        return PATH_NOT_FINITE
+    for m in range(targets.shape[0]):
+        if not math.isfinite(targets[m]):
+            return PATH_NOT_FINITE
+    t = t0
+    for m in range(targets.shape[0]):
+        if not targets[m] > t:
+            return PATH_NOT_INCREASING
+        t = targets[m]
+    if t0 < times[0]:
+        return PATH_BEFORE_ROWS
     t = t0
     for m in range(targets.shape[0]):
         s = _propagate_kernel(
@@ -747,18 +763,20 @@ class Predictor:
         q_lo, q_hi = _as_box(lo, hi, "state")
         t0 = float(t0)
         ts = np.array(targets, dtype=np.float64).reshape(-1)
-        if not (math.isfinite(t0) and np.isfinite(ts).all()):
-            raise ValueError("t0 and the target times must be finite")
-        if ts.size and not (ts[0] > t0 and bool(np.all(ts[1:] > ts[:-1]))):
-            raise ValueError("target times must increase strictly from t0")
-        if t0 < self.times[0]:
-            raise ValueError(f"t0={t0!r} is before the first velocity row ({self.times[0]!r})")
         out_lo = np.empty((ts.size, 6))
         out_hi = np.empty((ts.size, 6))
+        times = self.times
+        # the kernel checks the times first (a few comparisons instead of NumPy calls)
         status = _propagate_path_kernel(
-            q_lo, q_hi, t0, ts, self.times, self.rows_lo, self.rows_hi, self.max_step,
+            q_lo, q_hi, t0, ts, times, self.rows_lo, self.rows_hi, self.max_step,
             self.tight, self.n_refine, out_lo, out_hi,
         )  # fmt: skip
+        if status == PATH_NOT_FINITE:
+            raise ValueError("t0 and the target times must be finite")
+        if status == PATH_NOT_INCREASING:
+            raise ValueError("target times must increase strictly from t0")
+        if status == PATH_BEFORE_ROWS:
+            raise ValueError(f"t0={t0!r} is before the first velocity row ({times[0]!r})")
         if status:
             raise ValueError("state bounds contain NaN")
         return out_lo, out_hi

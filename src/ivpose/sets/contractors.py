@@ -60,10 +60,8 @@ from ivpose.interval.core import (
 )
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.interval.rounding import (
-    add_down,
     add_up,
     decimal_box,
-    decimal_boxes,
     decimal_down,
     decimal_up,
     div_up,
@@ -82,6 +80,9 @@ POSE_DIM = 6
 #: remainder is too wide to contract (docs/solver.md, "Centred form").
 CENTRED_MAX_ANGLE = 0.1
 CENTRED_MAX_XY = 1.0
+#: Default slack of the undistortion enclosure (normalized units, see
+#: :func:`~ivpose.sets.undistortion.undistort_boxes`).
+UNDISTORT_TOL = 1e-9
 
 
 # ---------------------------------------------------------------------------
@@ -211,7 +212,7 @@ def monotone_radius(distortion: np.ndarray, r_cap: float = 3.0) -> float:
 
 @round_to_nearest
 def undistort_pixel_box(
-    camera: Camera, uv: np.ndarray, pixel_bound: float, tol: float = 1e-9
+    camera: Camera, uv: np.ndarray, pixel_bound: float, tol: float = UNDISTORT_TOL
 ) -> np.ndarray:
     """Enclosures ``[a_lo, a_hi, b_lo, b_hi]`` (k, 4) of undistorted normalized coordinates.
 
@@ -231,9 +232,16 @@ def undistort_pixel_box(
     intervals, and the distorted box is widened by the largest effect of the
     coefficients' reading error over the domain (:func:`camera_model_errors`).
     """
-    out = distorted_pixel_boxes(camera, uv, pixel_bound)
+    return _undistorted_pixel_boxes(camera, camera_model_errors(camera), uv, pixel_bound, tol)
+
+
+def _undistorted_pixel_boxes(
+    camera: Camera, model: CameraModelErrors, uv: np.ndarray, pixel_bound: float, tol: float
+) -> np.ndarray:
+    """:func:`undistort_pixel_box` with the camera's :func:`camera_model_errors` given."""
+    out = _distorted_pixel_boxes(camera, model, uv, pixel_bound)
     if camera.has_distortion and out.shape[0]:
-        out = undistort_boxes(out, camera.distortion, camera_model_errors(camera).r_max, tol)
+        out = undistort_boxes(out, camera.distortion, model.r_max, tol)
     return out
 
 
@@ -246,8 +254,14 @@ def distorted_pixel_boxes(camera: Camera, uv: np.ndarray, pixel_bound: float) ->
     (see :func:`undistort_pixel_box`); the input of
     :func:`~ivpose.sets.undistortion.undistort_boxes`.
     """
+    return _distorted_pixel_boxes(camera, camera_model_errors(camera), uv, pixel_bound)
+
+
+def _distorted_pixel_boxes(
+    camera: Camera, model: CameraModelErrors, uv: np.ndarray, pixel_bound: float
+) -> np.ndarray:
+    """:func:`distorted_pixel_boxes` with the camera's :func:`camera_model_errors` given."""
     uv = np.atleast_2d(np.asarray(uv, float)).reshape(-1, 2)
-    model = camera_model_errors(camera)
     widen = model.distortion if camera.has_distortion else 0.0
     return _normalized_pixel_boxes(uv, pixel_bound, model.intr_lo, model.intr_hi, widen)
 
@@ -1250,21 +1264,20 @@ def landmark_boxes(camera: Camera, landmarks_w: np.ndarray, landmark_bound: floa
     error of the camera translation (:func:`camera_model_errors`).
     """
     pts = np.ascontiguousarray(np.asarray(landmarks_w, float).reshape(-1, 3))
-    lo, hi = decimal_boxes(pts.ravel(), float(landmark_bound))
-    t = camera_model_errors(camera).translation
-    P = np.empty((pts.shape[0], 3, 2))
-    P[:, :, 0] = _shifted(lo, -t).reshape(-1, 3)
-    P[:, :, 1] = _shifted(hi, t).reshape(-1, 3)
-    return P
+    return _landmark_boxes(pts, float(landmark_bound), camera_model_errors(camera).translation)
 
 
 @njit(cache=True, error_model="numpy")
-def _shifted(x, d):
-    """``x + d`` rounded outward (down for ``d < 0``, up otherwise)."""
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i] = add_down(x[i], d) if d < 0.0 else add_up(x[i], d)
-    return out
+def _landmark_boxes(pts, bound, t):
+    """``decimal_box(p, bound)`` of each coordinate of ``pts`` (k, 3), widened by ``t``
+    outward: the boxes (k, 3, 2) of :func:`landmark_boxes`."""
+    P = np.empty((pts.shape[0], 3, 2))
+    for i in range(pts.shape[0]):
+        for c in range(3):
+            lo, hi = decimal_box(pts[i, c], bound)
+            P[i, c, 0] = sub_down(lo, t)
+            P[i, c, 1] = add_up(hi, t)
+    return P
 
 
 @dataclass
@@ -1294,11 +1307,13 @@ class FrameData:
         ``R_rc`` by its transpose (:func:`_rotation_widened`); ``RAY`` from
         the interval entries of ``R_rc``.
         """
-        landmarks_w = np.asarray(landmarks_w, float).reshape(-1, 3)
-        k = landmarks_w.shape[0]
-        P = landmark_boxes(camera, landmarks_w, landmark_bound)
-        AB = undistort_pixel_box(camera, uv, pixel_bound) if k else np.empty((0, 4))
         model = camera_model_errors(camera)
+        pts = np.ascontiguousarray(np.asarray(landmarks_w, float).reshape(-1, 3))
+        P = _landmark_boxes(pts, float(landmark_bound), model.translation)
+        if pts.shape[0]:
+            AB = _undistorted_pixel_boxes(camera, model, uv, pixel_bound, UNDISTORT_TOL)
+        else:
+            AB = np.empty((0, 4))
         RAY = _rays(model.R_lo, model.R_hi, AB)
         AB = _rotation_widened(AB, model.rotation)
         M = np.ascontiguousarray(camera.R_rc.T)
