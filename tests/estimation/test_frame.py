@@ -14,13 +14,18 @@ strictly inside the bounds):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from ivpose.estimation.frame import prior_box, solve_frame
+from ivpose.estimation.frame import PI_HI, prior_box, solve_frame
+from ivpose.interval.rounding import decimal_box
 from ivpose.model.camera import R_FORWARD, Camera
 from ivpose.sets.contractors import CtcFrame, FrameData, monotone_radius
 from ivpose.sets.paving import DEFAULT_EPS
@@ -559,3 +564,22 @@ def test_default_hull_is_within_ten_percent_of_the_sampled_feasible_set() -> Non
         ratios.append(hull_ratio(*sp.hull(), samples))
     median = np.median(np.array(ratios), axis=0)
     assert np.all(median <= 1.10), f"median hull / sampled-hull ratios (x, y, yaw) {median}"
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    values=st.lists(st.floats(-1e6, 1e6), min_size=3, max_size=3),
+    bounds=st.lists(st.floats(0.0, 10.0), min_size=2, max_size=2),
+)
+def test_prior_box_is_the_decimal_box_of_each_measurement(values, bounds) -> None:
+    """The compiled prior box: x, y unbounded, z / roll / pitch their ``decimal_box``, yaw
+    ``[-PI_HI, PI_HI]`` with ``PI_HI`` above π (exact rational check)."""
+    z, roll, pitch = values
+    alt, att = bounds
+    lo, hi = prior_box(z, roll, pitch, alt, att)
+    want = [decimal_box(z, alt), decimal_box(roll, att), decimal_box(pitch, att)]
+    assert list(lo[:2]) == [-np.inf, -np.inf] and list(hi[:2]) == [np.inf, np.inf]
+    assert [(lo[c], hi[c]) for c in (2, 3, 4)] == want
+    assert (lo[5], hi[5]) == (-PI_HI, PI_HI)
+    # π = 3.14159265358979323846264338327950288...: above it, below PI_HI
+    assert Fraction(PI_HI) > Fraction("3.14159265358979323846264338327950289") > Fraction(math.pi)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.interval.rounding import decimal_box
@@ -26,6 +29,8 @@ FRAME_REL_TOL = 0.05
 #: it (the estimator's ``DEFAULT_EPS``) at less CPU time (docs/solver.md, "Hull tightness").
 FRAME_EPS = np.array([0.10, 0.10, np.inf, np.inf, np.inf, np.deg2rad(0.75)])
 FRAME_LP = True
+#: The double just above π: the prior's yaw ``[-PI_HI, PI_HI]`` holds every angle.
+PI_HI = math.nextafter(math.pi, math.inf)
 
 
 @round_to_nearest
@@ -37,14 +42,21 @@ def prior_box(
     Each measured box contains the decimal value ± the decimal bound they
     were read from (:func:`~ivpose.interval.rounding.decimal_box`).
     """
-    pi_hi = np.nextafter(np.pi, np.inf)
-    boxes = [
-        decimal_box(float(z), float(altitude_bound)),
-        decimal_box(float(roll), float(attitude_bound)),
-        decimal_box(float(pitch), float(attitude_bound)),
-    ]
-    lo = np.array([-np.inf, -np.inf, *(b[0] for b in boxes), -pi_hi])
-    hi = np.array([np.inf, np.inf, *(b[1] for b in boxes), pi_hi])
+    return _prior_box_kernel(
+        float(z), float(roll), float(pitch), float(altitude_bound), float(attitude_bound)
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _prior_box_kernel(z, roll, pitch, altitude_bound, attitude_bound):
+    """:func:`prior_box`'s arrays, compiled (one call per image epoch instead of three)."""
+    lo = np.empty(6)
+    hi = np.empty(6)
+    lo[0], hi[0], lo[1], hi[1] = -np.inf, np.inf, -np.inf, np.inf
+    lo[2], hi[2] = decimal_box(z, altitude_bound)
+    lo[3], hi[3] = decimal_box(roll, attitude_bound)
+    lo[4], hi[4] = decimal_box(pitch, attitude_bound)
+    lo[5], hi[5] = -PI_HI, PI_HI
     return lo, hi
 
 

@@ -34,8 +34,8 @@ def latest_row(times: np.ndarray, t: float) -> int | None:
     The row at ``t``, else the latest row before it, at most
     :data:`SENSOR_MAX_AGE` old.
     """
-    k = int(np.searchsorted(times, t, side="right")) - 1
-    if k < 0 or t - times[k] > SENSOR_MAX_AGE + AGE_SLACK:
+    k = int(times.searchsorted(t, side="right")) - 1
+    if k < 0 or t - float(times[k]) > SENSOR_MAX_AGE + AGE_SLACK:
         return None
     return k
 
