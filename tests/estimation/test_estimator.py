@@ -269,8 +269,9 @@ def test_point_estimate_and_predict_times():
 
 
 def test_point_estimate_is_the_wrapped_centre_bit_for_bit():
-    """The float-loop ``point_estimate`` and the batched ``point_estimates`` (predict epochs)
-    equal centre + ``wrap_angle`` of numpy, bit for bit; None where a bound is not finite."""
+    """The compiled ``point_estimate`` and its batched form ``point_estimates`` (predict
+    epochs) equal centre + ``wrap_angle`` of numpy, bit for bit; None where a bound is not
+    finite."""
     rng = np.random.default_rng(5)
     los, his, refs = [], [], []
     for _ in range(2000):

@@ -222,9 +222,9 @@ offset = st.floats(-1e-6, 1e-6)
     near=st.booleans(),
 )
 def test_intersect_boxes_is_the_scalar_intersect_bit_for_bit(a, b, m, d, near) -> None:
-    """``intersect_boxes`` (compiled angle rule) = the scalar ``intersect`` of each angle,
-    to the bit, on any bounds (empty, covering, unbounded, past 2**50) and on ``[b]`` within
-    1e-6 of ``[a] + 2mπ`` (the shifted bounds decide); positions as reals."""
+    """``intersect_boxes`` = the scalar ``intersect`` of each angle, to the bit, on any
+    bounds (empty, covering, unbounded, past 2**50) and on ``[b]`` within 1e-6 of
+    ``[a] + 2mπ`` (the shifted bounds decide); positions as reals."""
     a_lo, a_hi = np.array(a[:3] * 2), np.array(a[3:] * 2)
     b_lo, b_hi = np.array(b[:3] * 2), np.array(b[3:] * 2)
     if near:  # finite [a], [b] its copy m turns away, give or take 1e-6 at each end
@@ -239,6 +239,16 @@ def test_intersect_boxes_is_the_scalar_intersect_bit_for_bit(a, b, m, d, near) -
         else:
             want = (max(a_lo[c], b_lo[c]), min(a_hi[c], b_hi[c]))
         assert (lo[c], hi[c]) == want, (c, a_lo[c], a_hi[c], b_lo[c], b_hi[c])
+
+
+def test_intersection_refuses_nan_bounds() -> None:
+    with pytest.raises(ValueError, match="NaN"):
+        angles.intersect(0.0, math.nan, 0.0, 1.0)
+    lo, hi = np.zeros(6), np.ones(6)
+    nan_hi = hi.copy()
+    nan_hi[5] = math.nan
+    with pytest.raises(ValueError, match="NaN"):
+        intersect_angles(lo, hi, lo, nan_hi)
 
 
 @settings(max_examples=300, deadline=None)

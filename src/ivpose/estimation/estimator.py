@@ -239,14 +239,10 @@ class EstimatorConfig:
 
 def point_estimate(lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
     """Centre of the hull (angles wrapped to [-π, π)), or None when a bound is infinite."""
-    # on Python floats: a predict epoch's estimate at a third of numpy's per-call cost,
-    # the same bits as ``wrap_angle`` (``%`` floors in both)
-    if not all(map(math.isfinite, lo.tolist() + hi.tolist())):
-        return None
-    est = 0.5 * (lo + hi)
-    for c in ANGLES:
-        est[c] = (float(est[c]) + math.pi) % TWO_PI - math.pi
-    return est
+    est, finite = _centres_kernel(
+        np.asarray(lo, float).reshape(1, 6), np.asarray(hi, float).reshape(1, 6)
+    )
+    return est[0] if finite[0] else None
 
 
 def point_estimates(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray | None]:
@@ -260,8 +256,9 @@ def _centres_kernel(lo, hi):
     """Centres of the rows of ``lo, hi`` (m, 6), angles wrapped as :func:`wrap_angle` does;
     and whether each row's bounds are finite.
 
-    Compiled: a predict epoch's estimate costs a few nanoseconds instead of
-    microseconds; ``%`` on floats floors as Python's and NumPy's do.
+    Compiled: an epoch's estimate costs a few nanoseconds instead of
+    microseconds; ``%`` on floats floors as Python's and NumPy's do (the same
+    bits as :func:`~ivpose.model.angles.wrap_angle`, tested).
     """
     m = lo.shape[0]
     est = np.empty((m, 6))

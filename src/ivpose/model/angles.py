@@ -15,9 +15,10 @@ multiplied with directed rounding (:mod:`ivpose.interval.rounding`), in
 round-to-nearest whatever the caller's mode
 (:func:`~ivpose.interval.fpu.round_to_nearest`). Scalar
 Python on purpose: these run a few times per image epoch, on the estimator's
-state; the pose-box forms run them compiled, the same bits
-(:func:`intersect_angles_kernel`, and :func:`recentre_box_kernel`, which also
-serves the predictor's multi-epoch pass).
+state; :func:`intersect` and :func:`two_k_pi` run compiled kernels, which
+the pose-box forms (:func:`intersect_angles_kernel`, and
+:func:`recentre_box_kernel`, which also serves the predictor's multi-epoch
+pass) share.
 """
 
 from __future__ import annotations
@@ -90,7 +91,16 @@ def two_k_pi(k: int) -> tuple[float, float]:
     kf = float(k)
     if not math.isfinite(kf) or kf != k or kf != math.floor(kf):
         raise ValueError(f"k must be an integer exactly representable as a float, got {k!r}")
-    k = kf
+    return two_k_pi_kernel(kf)
+
+
+@njit(cache=True, error_model="numpy")
+def two_k_pi_kernel(k: float) -> tuple[float, float]:
+    """:func:`two_k_pi` of a float holding an integer, compiled (no check of ``k``).
+
+    For callers in round-to-nearest: :func:`two_k_pi`, and the compiled
+    angle rules (:func:`intersect_angles_kernel`, :func:`recentre_box_kernel`).
+    """
     if k >= 0.0:
         return mul_down(k, TWO_PI_LO), mul_up(k, TWO_PI_HI)
     return mul_down(k, TWO_PI_HI), mul_up(k, TWO_PI_LO)
@@ -145,25 +155,38 @@ def intersect(a_lo: float, a_hi: float, b_lo: float, b_hi: float) -> tuple[float
     lo, hi : float
         ``(inf, -inf)`` when the two sets share no angle.
     """
+    a_lo, a_hi, b_lo, b_hi = float(a_lo), float(a_hi), float(b_lo), float(b_hi)
+    if math.isnan(a_lo) or math.isnan(a_hi) or math.isnan(b_lo) or math.isnan(b_hi):
+        raise ValueError("angle interval bounds must not be NaN")
+    return _intersect_kernel(a_lo, a_hi, b_lo, b_hi)
+
+
+@njit(cache=True, error_model="numpy")
+def _intersect_kernel(a_lo, a_hi, b_lo, b_hi):
+    """:func:`intersect` on bounds that are not NaN, compiled (also for the pose-box form)."""
     if a_lo > a_hi or b_lo > b_hi:
-        return EMPTY
-    if covers_circle(a_lo, a_hi):
+        return math.inf, -math.inf
+    if add_down(a_hi, -a_lo) >= TWO_PI_HI:  # [a] covers the circle
         return b_lo, b_hi
-    if covers_circle(b_lo, b_hi):
+    if add_down(b_hi, -b_lo) >= TWO_PI_HI:
         return a_lo, a_hi
     # both are now finite and narrower than 2π plus a few ulps
     if max(abs(a_lo), abs(a_hi), abs(b_lo), abs(b_hi)) > _MAX_TURN_ARG:
         return a_lo, a_hi
     # [b] + 2kπ meets [a] only for (a_lo - b_hi)/2π <= k <= (a_hi - b_lo)/2π; the
     # quotients are within 0.1 of those reals here, so one more k each side suffices
-    k_first = math.ceil((a_lo - b_hi) / TWO_PI_LO) - 1
-    k_last = math.floor((a_hi - b_lo) / TWO_PI_LO) + 1
-    lo, hi = EMPTY
-    for k in range(k_first, k_last + 1):
-        s_lo, s_hi = shift(b_lo, b_hi, k)
+    k = np.ceil((a_lo - b_hi) / TWO_PI_LO) - 1.0
+    k_last = np.floor((a_hi - b_lo) / TWO_PI_LO) + 1.0
+    lo, hi = math.inf, -math.inf
+    while k <= k_last:
+        s_lo, s_hi = b_lo, b_hi
+        if k != 0.0:
+            t_lo, t_hi = two_k_pi_kernel(k)
+            s_lo, s_hi = add_down(b_lo, t_lo), add_up(b_hi, t_hi)
         p_lo, p_hi = max(a_lo, s_lo), min(a_hi, s_hi)
         if p_lo <= p_hi:
             lo, hi = min(lo, p_lo), max(hi, p_hi)
+        k += 1.0
     return lo, hi
 
 
@@ -180,47 +203,22 @@ def intersect_boxes(
     a_lo, a_hi, b_lo, b_hi = (np.asarray(v, float) for v in (a_lo, a_hi, b_lo, b_hi))
     lo = np.maximum(a_lo, b_lo)
     hi = np.minimum(a_hi, b_hi)
-    intersect_angles_kernel(a_lo, a_hi, b_lo, b_hi, lo, hi)
+    if not intersect_angles_kernel(a_lo, a_hi, b_lo, b_hi, lo, hi):
+        raise ValueError("angle interval bounds must not be NaN")
     return lo, hi
 
 
 @njit(cache=True, error_model="numpy")
-def intersect_angles_kernel(a_lo, a_hi, b_lo, b_hi, lo, hi) -> None:
-    """:func:`intersect` of roll, pitch and yaw into ``lo, hi``, compiled (the same bits).
+def intersect_angles_kernel(a_lo, a_hi, b_lo, b_hi, lo, hi) -> bool:
+    """:func:`intersect` of roll, pitch and yaw into ``lo, hi``, compiled; False on a NaN bound.
 
-    For callers in round-to-nearest (:func:`intersect_boxes`): each step is
-    :func:`intersect`'s, with :func:`covers_circle` and :func:`shift` (through
-    :func:`two_k_pi`) inlined; the turn counts are floored and ceiled in
-    floating point, exactly as ``math.floor`` / ``math.ceil`` of a double.
+    For callers in round-to-nearest (:func:`intersect_boxes`).
     """
     for c in ANGLES:
-        al, ah, bl, bh = a_lo[c], a_hi[c], b_lo[c], b_hi[c]
-        if al > ah or bl > bh:
-            lo[c], hi[c] = math.inf, -math.inf
-            continue
-        if add_down(ah, -al) >= TWO_PI_HI:  # [a] covers the circle
-            lo[c], hi[c] = bl, bh
-            continue
-        if add_down(bh, -bl) >= TWO_PI_HI:
-            lo[c], hi[c] = al, ah
-            continue
-        if max(abs(al), abs(ah), abs(bl), abs(bh)) > _MAX_TURN_ARG:
-            lo[c], hi[c] = al, ah
-            continue
-        k = np.ceil((al - bh) / TWO_PI_LO) - 1.0
-        k_last = np.floor((ah - bl) / TWO_PI_LO) + 1.0
-        r_lo, r_hi = math.inf, -math.inf
-        while k <= k_last:
-            s_lo, s_hi = bl, bh
-            if k > 0.0:
-                s_lo, s_hi = add_down(bl, mul_down(k, TWO_PI_LO)), add_up(bh, mul_up(k, TWO_PI_HI))
-            elif k < 0.0:
-                s_lo, s_hi = add_down(bl, mul_down(k, TWO_PI_HI)), add_up(bh, mul_up(k, TWO_PI_LO))
-            p_lo, p_hi = max(al, s_lo), min(ah, s_hi)
-            if p_lo <= p_hi:
-                r_lo, r_hi = min(r_lo, p_lo), max(r_hi, p_hi)
-            k += 1.0
-        lo[c], hi[c] = r_lo, r_hi
+        if np.isnan(a_lo[c]) or np.isnan(a_hi[c]) or np.isnan(b_lo[c]) or np.isnan(b_hi[c]):
+            return False
+        lo[c], hi[c] = _intersect_kernel(a_lo[c], a_hi[c], b_lo[c], b_hi[c])
+    return True
 
 
 @round_to_nearest
@@ -239,7 +237,7 @@ def recentre_box_kernel(lo: np.ndarray, hi: np.ndarray) -> None:
 
     For callers in round-to-nearest (:func:`recentre_box`, the predictor's
     compiled passes): ``k`` is floored in floating point (exact, as
-    ``math.floor`` of a double), ``2kπ`` enclosed as :func:`two_k_pi` does and
+    ``math.floor`` of a double), ``2kπ`` enclosed by :func:`two_k_pi_kernel` and
     added as :func:`shift` does.
     """
     for c in ANGLES:
@@ -249,8 +247,5 @@ def recentre_box_kernel(lo: np.ndarray, hi: np.ndarray) -> None:
         k = -np.floor((0.5 * a + 0.5 * b + math.pi) / TWO_PI_LO)
         if k == 0.0:
             continue
-        if k >= 0.0:
-            s_lo, s_hi = mul_down(k, TWO_PI_LO), mul_up(k, TWO_PI_HI)
-        else:
-            s_lo, s_hi = mul_down(k, TWO_PI_HI), mul_up(k, TWO_PI_LO)
+        s_lo, s_hi = two_k_pi_kernel(k)
         lo[c], hi[c] = add_down(a, s_lo), add_up(b, s_hi)
