@@ -128,12 +128,14 @@ def _extra_text(v: Any) -> str:
 def _row(e: Epoch, t_text: str, extra_cols: list[str]) -> list[str]:
     ok = e.status == "ok"
     bounds = [""] * 12
+    # Python floats from tolist(): repr gives fmt_float's text without a conversion each
     if ok and e.lo is not None:
-        lo, hi = np.asarray(e.lo, float), np.asarray(e.hi, float)
-        bounds = [fmt_float(x) for pair in zip(lo, hi, strict=True) for x in pair]
+        lo = np.asarray(e.lo, float).tolist()
+        hi = np.asarray(e.hi, float).tolist()
+        bounds = [repr(x) for pair in zip(lo, hi, strict=True) for x in pair]
     est = [""] * 6
     if ok and e.estimate is not None:
-        est = [fmt_float(x) for x in np.asarray(e.estimate, float)]
+        est = [repr(x) for x in np.asarray(e.estimate, float).tolist()]
     frame = "" if e.frame is None else str(int(e.frame))
     head = [t_text, frame, e.kind, e.status, str(int(e.n_landmarks)), str(int(e.n_boxes))]
     return head + bounds + est + [_extra_text(e.extra.get(c)) for c in extra_cols]
@@ -148,23 +150,27 @@ def quaternion_xyzw(roll: float, pitch: float, yaw: float) -> np.ndarray:
     every ``ivpose run``. Same sign convention as scipy's ``as_quat``
     (``qw >= 0``); tested against it.
     """
+    return np.array(_quaternion(float(roll), float(pitch), float(yaw)))
+
+
+def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """:func:`quaternion_xyzw` as a tuple of Python floats (the TUM lines' form)."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
     cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
     cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    q = np.array(
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ]
-    )
-    return -q if q[3] < 0.0 else q
+    qx = sr * cp * cy - cr * sp * sy
+    qy = cr * sp * cy + sr * cp * sy
+    qz = cr * cp * sy - sr * sp * cy
+    qw = cr * cp * cy + sr * sp * sy
+    if qw < 0.0:
+        return -qx, -qy, -qz, -qw
+    return qx, qy, qz, qw
 
 
-def _tum_line(t_text: str, est: np.ndarray) -> str:
-    q = quaternion_xyzw(est[3], est[4], est[5])
-    return " ".join([t_text, *(fmt_float(x) for x in (*est[:3], *q))])
+def _tum_line(t_text: str, pose: Sequence[float]) -> str:
+    """``t x y z qx qy qz qw`` of a pose (6 Python floats; written as :func:`fmt_float` does)."""
+    x, y, z, roll, pitch, yaw = pose
+    return " ".join([t_text, *map(repr, (x, y, z, *_quaternion(roll, pitch, yaw)))])
 
 
 def _sorted(epochs: Sequence[Epoch], frame_t: dict[int, float]) -> list[int]:
@@ -187,7 +193,7 @@ def groundtruth_tum(dataset: Dataset) -> str:
     gt = dataset.groundtruth
     if gt is None:
         return ""
-    return "".join(_tum_line(fmt_float(row[0]), row[1:]) + "\n" for row in gt)
+    return "".join(_tum_line(repr(row[0]), row[1:7]) + "\n" for row in gt.tolist())
 
 
 def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -> dict[str, str]:
@@ -199,7 +205,7 @@ def _texts(epochs: Sequence[Epoch], frame_text: dict[int, str], summary: dict) -
         t_text = frame_text.get(n, fmt_float(e.t))
         rows.append(_row(e, t_text, extra_cols))
         if e.kind == "image" and e.status == "ok" and e.estimate is not None:
-            tum.append(_tum_line(t_text, np.asarray(e.estimate, float)) + "\n")
+            tum.append(_tum_line(t_text, np.asarray(e.estimate, float).tolist()) + "\n")
     return {
         "epochs.csv": csv_text([*EPOCH_COLUMNS, *extra_cols], rows),
         "estimate.tum": "".join(tum),
