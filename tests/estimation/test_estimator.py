@@ -344,6 +344,22 @@ def test_live_estimator_keeps_only_the_rows_it_can_still_use():
     assert max(n for _, n in sizes) <= att_rate * span + 2
 
 
+def test_rows_are_dropped_again_when_the_image_time_goes_back():
+    """The drop period counts forward only: an image time before the last drop drops again
+    (the memory stays bounded if a caller's clock restarts)."""
+    ds = simulate("paper-clean", seed=4, duration=3.0)
+    est = Estimator.for_flight(ds, EstimatorConfig(predict_rate=0))
+    FlightFeed(ds, est).until(3.0)
+    est._forget(2.5)
+    kept = len(est.sensors.attitude.rows)
+    est._forget(2.9)  # within the period: nothing dropped
+    assert len(est.sensors.attitude.rows) == kept
+    est._forget(1.0)  # back in time: a drop (of nothing newer than 1.0 - KEEP)
+    assert est._forgot_at == 1.0
+    est._forget(1.5)
+    assert est._forgot_at == 1.0
+
+
 def _live_epochs(ds, config):
     """The epochs of a live loop: rows fed up to each time, then one ``predict`` or ``update``."""
     est = Estimator.for_flight(ds, config)

@@ -657,10 +657,12 @@ class Estimator:
     def _forget(self, t: float) -> None:
         """Drop the rows no epoch after ``t`` can use (state and sensor rows).
 
-        At most every :data:`FORGET_PERIOD` of image time: rows kept longer
-        change no result (every lookup is by time), only the memory held.
+        At most every :data:`FORGET_PERIOD` of image time (and whenever the
+        image time goes back, e.g. a new flight on the same estimator): rows
+        kept longer change no result (every lookup is by time), only the
+        memory held.
         """
-        if self._forgot_at is not None and t - self._forgot_at < FORGET_PERIOD:
+        if self._forgot_at is not None and 0.0 <= t - self._forgot_at < FORGET_PERIOD:
             return
         self._forgot_at = t
         oldest = self.sensors.discard_before(t)
