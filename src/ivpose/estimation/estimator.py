@@ -256,9 +256,9 @@ def _centres_kernel(lo, hi):
     """Centres of the rows of ``lo, hi`` (m, 6), angles wrapped as :func:`wrap_angle` does;
     and whether each row's bounds are finite.
 
-    Compiled: an epoch's estimate costs a few nanoseconds instead of
-    microseconds; ``%`` on floats floors as Python's and NumPy's do (the same
-    bits as :func:`~ivpose.model.angles.wrap_angle`, tested).
+    Compiled: one call for all the predict epochs of a gap; ``%`` on floats
+    floors as Python's and NumPy's do (the same bits as
+    :func:`~ivpose.model.angles.wrap_angle`, tested).
     """
     m = lo.shape[0]
     est = np.empty((m, 6))
