@@ -498,13 +498,3 @@ def decimal_box(value: float, bound: float):
     """
     b = decimal_up(bound)
     return sub_down(decimal_down(value), b), add_up(decimal_up(value), b)
-
-
-@njit(cache=True, error_model="numpy")
-def decimal_boxes(values: np.ndarray, bound: float):
-    """:func:`decimal_box` of every element of a 1-D array: ``(lo, hi)`` arrays."""
-    lo = np.empty(values.shape[0])
-    hi = np.empty(values.shape[0])
-    for i in range(values.shape[0]):
-        lo[i], hi[i] = decimal_box(values[i], bound)
-    return lo, hi
