@@ -13,12 +13,11 @@ strictly between the consecutive doubles ``TWO_PI_LO = fl(2π)`` (``2.45e-16``
 short) and ``TWO_PI_HI``, so ``2kπ`` is enclosed by ``k·[TWO_PI_LO, TWO_PI_HI]``
 multiplied with directed rounding (:mod:`ivpose.interval.rounding`), in
 round-to-nearest whatever the caller's mode
-(:func:`~ivpose.interval.fpu.round_to_nearest`). Scalar
-Python on purpose: these run a few times per image epoch, on the estimator's
-state; :func:`intersect` and :func:`two_k_pi` run compiled kernels, which
-the pose-box forms (:func:`intersect_angles_kernel`, and
-:func:`recentre_box_kernel`, which also serves the predictor's multi-epoch
-pass) share.
+(:func:`~ivpose.interval.fpu.round_to_nearest`). The enclosure of ``2kπ``
+and the intersection are compiled once (:func:`two_k_pi_kernel`,
+``_intersect_kernel``) and shared by the scalar helpers and the compiled
+pose-box forms (:func:`intersect_angles_kernel`; :func:`recentre_box_kernel`,
+which also serves the predictor's multi-epoch pass): one implementation each.
 """
 
 from __future__ import annotations
