@@ -13,6 +13,7 @@ from itertools import combinations
 
 import numpy as np
 
+from ivpose.estimation.frame import FRAME_REL_TOL
 from ivpose.interval.fpu import round_to_nearest
 from ivpose.model.angles import POSE_DIM
 from ivpose.model.bounds import ErrorBounds
@@ -34,7 +35,7 @@ def solve_frame_relaxed(
     q: int,
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
-    rel_tol: float = 0.05,
+    rel_tol: float = FRAME_REL_TOL,
 ) -> Subpaving:
     """Outer subpaving of ``S_q`` (poses violating at most ``q`` detections) in the prior.
 
@@ -103,7 +104,7 @@ def solve_robust_data(
     max_boxes: int = 20000,
     relaxed_eps_factor: float = RELAXED_EPS_FACTOR,
     refine: bool = True,
-    rel_tol: float = 0.05,
+    rel_tol: float = FRAME_REL_TOL,
 ) -> RobustResult:
     """Smallest consistent q, isolation and refined domain, from prepared frame data.
 
@@ -269,7 +270,7 @@ def _leave_out_union(
     q: int,
     eps: np.ndarray,
     max_boxes: int,
-    rel_tol: float = 0.05,
+    rel_tol: float,
 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, int]:
     """Hull of ``S_q`` as the union of the strict sets leaving out each q detections.
 
@@ -311,7 +312,7 @@ def solve_guarded(
     min_kept: int = 3,
     eps: np.ndarray | None = None,
     max_boxes: int = 20000,
-    rel_tol: float = 0.05,
+    rel_tol: float = FRAME_REL_TOL,
 ) -> GuardResult:
     """Domain of a frame that tolerates ``q_guard`` more faulty detections than it shows.
 
